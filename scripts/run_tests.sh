@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Run the whole test suite (pure, in-process node and multi-process tests) in the project's own
+# environment, which it creates and builds first (idempotent). Extra arguments go to pytest.
+set -eo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+# shellcheck disable=SC1091
+source "$here/env.sh"
+cd "$HEADNECK_ROOT"
+# Every run gets its own DDS domain, kept on this machine (tests isolate further per process).
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 100 ))}"
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export HEADNECK_CACHE="${HEADNECK_CACHE:-$HEADNECK_ROOT/build/codegen-cache}"
+python -m pytest -p no:cacheprovider "$@"

@@ -1,0 +1,83 @@
+"""Generate C for CasADi functions, compile once with the system compiler, cache, load.
+
+Everything here runs at start-up, never inside a control tick. The cache key is the hash of
+the generated C source plus the compiler flags, so a changed model or flag rebuilds and an
+unchanged one loads in milliseconds.
+"""
+
+import hashlib
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import tempfile
+from typing import Optional, Sequence
+
+import casadi as ca
+
+DEFAULT_CFLAGS = ('-O3', '-march=native', '-fPIC', '-shared')
+"""-O3 -march=native as measured fastest in ../shared/docs/numerics-measured.md."""
+
+
+class CodegenError(RuntimeError):
+    """The C compiler is missing or failed; the message carries its output."""
+
+
+def cache_dir() -> Path:
+    """Compiled-function cache: $HEADNECK_CACHE, else $XDG_CACHE_HOME/headneck, else ~/.cache."""
+    env = os.environ.get('HEADNECK_CACHE')
+    if env:
+        return Path(env)
+    base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
+    return Path(base) / 'headneck'
+
+
+def compile_functions(name: str, functions: Sequence[ca.Function],
+                      cflags: Sequence[str] = DEFAULT_CFLAGS,
+                      extra_args: Sequence[str] = (), compiler: Optional[str] = None,
+                      directory: Optional[Path] = None) -> Path:
+    """Generate one C file holding ``functions``, compile it to a shared library, return its path.
+
+    Args:
+        name: base name of the library.
+        functions: CasADi functions (SX or MX) to put into it.
+        cflags: compiler flags.
+        extra_args: appended after the source (include dirs, libraries to link).
+        compiler: C compiler; default $CC or ``cc``.
+        directory: cache directory (default :func:`cache_dir`).
+    """
+    compiler = compiler or os.environ.get('CC', 'cc')
+    if shutil.which(compiler) is None:
+        raise CodegenError(f'C compiler {compiler!r} not found (install gcc or set CC)')
+    directory = Path(directory) if directory is not None else cache_dir()
+    directory.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = ca.CodeGenerator(f'{name}.c', {'with_header': False, 'mex': False})
+        for f in functions:
+            gen.add(f)
+        gen.generate(tmp + os.sep)
+        source = Path(tmp, f'{name}.c').read_text()
+    key = hashlib.sha256('\0'.join([source, compiler, *cflags, *extra_args]).encode())
+    lib = directory / f'{name}_{key.hexdigest()[:16]}.so'
+    if lib.is_file():
+        return lib
+    src = directory / f'{name}_{key.hexdigest()[:16]}.c'
+    src.write_text(source)
+    tmp_lib = lib.with_suffix(f'.{os.getpid()}.tmp')
+    cmd = [compiler, *cflags, str(src), '-o', str(tmp_lib), *extra_args]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise CodegenError(f'{" ".join(cmd)} failed:\n{proc.stderr[-4000:]}')
+    os.replace(tmp_lib, lib)  # atomic: concurrent builders never load a half-written file
+    return lib
+
+
+def load_compiled(lib: Path, function_name: str) -> ca.Function:
+    """Load ``function_name`` from a library made by :func:`compile_functions`."""
+    return ca.external(function_name, str(lib))
+
+
+def compiled(function: ca.Function, cflags: Sequence[str] = DEFAULT_CFLAGS) -> ca.Function:
+    """Shortcut: compile one function (cached) and return the loaded external function."""
+    return load_compiled(compile_functions(function.name(), [function], cflags),
+                         function.name())

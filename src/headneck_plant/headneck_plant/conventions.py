@@ -1,0 +1,76 @@
+"""Names, frames, state layout and sign conventions, defined once for the whole stack.
+
+Frames (REP-103): x forward, y left, z up; SI units, angles in rad.
+
+- ``world``: inertial frame, gravity along -z.
+- ``trunk``: the moving base (T1 level), origin at gimbal joint 1. The perturbation drives it.
+- ``link1``: lower neck rod, origin at joint 1 (T1), axis along +z when upright.
+- ``link2``: upper neck rod with the head, origin at joint 2 (C0/C1), at (0, 0, L1) in link1.
+
+Each gimbal joint is three revolute joints in series, rotation order pitch -> roll -> yaw
+(intrinsic): ``R = Ry(pitch) @ Rx(roll) @ Rz(yaw)``. Pitch comes first because it is the
+dominant sagittal motion; yaw is last so it turns the link about its own axis; the gimbal lock
+(roll = +-pi/2) lies far outside the physiological range.
+
+Sign conventions (right-hand rule about the parent axis):
+- positive pitch = flexion (the link tips forward and down: +z rotates towards +x),
+- positive roll = lateral bend to the right (+z rotates towards -y),
+- positive yaw = axial rotation to the left (+x rotates towards +y).
+
+At q = 0 both links are upright (neutral posture). Head-relative-to-trunk signals (the paper's
+X_RH and pitch) are the head centre of mass displacement from its neutral position and the
+head pitch, both expressed in the trunk frame.
+
+Mapping to the paper's 16 ACADO states: the paper lists six joint angles, one cart
+displacement and their derivatives (14) plus, we assume, the remaining cart axes; our plant
+state holds the 12 joint states, the full 6-DoF base pose and its rates (24 in all, see
+``STATE_*``). The MPC predicts only the 12 joint states: the base states do not affect the
+joint dynamics except through the perturbation inputs, and they are uncontrollable.
+"""
+
+from typing import Tuple
+
+JOINT_NAMES: Tuple[str, ...] = (
+    'lower_pitch', 'lower_roll', 'lower_yaw',
+    'upper_pitch', 'upper_roll', 'upper_yaw',
+)
+"""Joint order of every q, qd, tau vector and of every JointState message."""
+
+N_Q = 6
+"""Number of joint angles."""
+
+N_JOINT_STATE = 2 * N_Q
+"""Joint state [q, qd] size (what the MPC predicts)."""
+
+# Plant state layout: x = [q(6), qd(6), p_base(3), v_base(3), rpy_base(3), omega_base(3)]
+STATE_Q = slice(0, 6)
+"""Joint angles, rad."""
+STATE_QD = slice(6, 12)
+"""Joint rates, rad/s."""
+STATE_P_BASE = slice(12, 15)
+"""Trunk origin position in world, m."""
+STATE_V_BASE = slice(15, 18)
+"""Trunk origin velocity in world, m/s."""
+STATE_RPY_BASE = slice(18, 21)
+"""Trunk orientation as roll, pitch, yaw (R = Rz(yaw) Ry(pitch) Rx(roll)), rad."""
+STATE_W_BASE = slice(21, 24)
+"""Trunk angular velocity in the trunk frame, rad/s."""
+N_STATE = 24
+
+# Perturbation input d = [a_world(3), alpha_world(3)]
+N_PERTURBATION = 6
+"""Trunk linear acceleration (m/s^2) and angular acceleration (rad/s^2), world frame."""
+
+# Base inputs seen by the joint dynamics: [s_trunk(3), omega_trunk(3), alpha_trunk(3)]
+N_BASE_INPUT = 9
+"""Trunk proper acceleration R^T (a - g) (m/s^2), angular velocity (rad/s) and angular
+acceleration (rad/s^2), all in the trunk frame."""
+
+GRAVITY_DIRECTION = (0.0, 0.0, -1.0)
+"""Gravity points along world -z."""
+
+WORLD_FRAME = 'world'
+TRUNK_FRAME = 'trunk'
+LINK1_FRAME = 'link1'
+LINK2_FRAME = 'link2'
+HEAD_FRAME = 'head'

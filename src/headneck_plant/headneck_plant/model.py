@@ -1,0 +1,331 @@
+"""Body parameters of the head-neck double inverted pendulum: dataclasses, YAML loading, scaling.
+
+ROS-free. All quantities SI (kg, m, kg m^2, rad). Frames and joint order: see
+:mod:`headneck_plant.conventions`. Sources of the default numbers are given in
+``config/body_50th_male.yaml``.
+"""
+
+from dataclasses import dataclass, field, replace
+import math
+from pathlib import Path
+from typing import Any, Mapping, Sequence, Tuple, Union
+
+import numpy as np
+import yaml
+
+from headneck_plant.conventions import JOINT_NAMES, N_Q
+
+
+class BodyConfigError(ValueError):
+    """A body file is missing a field or has a bad value; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Rod:
+    """A solid cylinder along its link's +z axis, starting at the link's joint.
+
+    Attributes:
+        mass: kg (may be 0 for a purely visual rod).
+        length: m.
+        radius: m.
+    """
+
+    mass: float
+    length: float
+    radius: float
+
+    def inertia_about_com(self) -> np.ndarray:
+        """Inertia tensor (kg m^2) about the rod CoM, link axes."""
+        m, r, ln = self.mass, self.radius, self.length
+        ixx = m * (3.0 * r * r + ln * ln) / 12.0
+        return np.diag([ixx, ixx, 0.5 * m * r * r])
+
+
+@dataclass(frozen=True)
+class Head:
+    """The head (skull) as a rigid spheroid carried by link 2.
+
+    Attributes:
+        mass: kg.
+        com: CoM position (m) in the link2 frame, from joint 2 (C0/C1).
+        inertia: principal moments (kg m^2) about the CoM along link2 x, y (pitch), z axes.
+        semi_axes: spheroid semi-axes (m) along x, y, z, for visualisation only.
+    """
+
+    mass: float
+    com: Tuple[float, float, float]
+    inertia: Tuple[float, float, float]
+    semi_axes: Tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Passive:
+    """Optional passive joint visco-elasticity, per DoF in JOINT_NAMES order.
+
+    tau_passive = -stiffness * (q - neutral) - damping * qd.
+
+    Attributes:
+        stiffness: N m/rad.
+        damping: N m s/rad.
+        neutral: rad.
+    """
+
+    stiffness: Tuple[float, ...] = (0.0,) * N_Q
+    damping: Tuple[float, ...] = (0.0,) * N_Q
+    neutral: Tuple[float, ...] = (0.0,) * N_Q
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Run-stopping state limits (not control constraints), per DoF in JOINT_NAMES order.
+
+    Attributes:
+        q_min: rad.
+        q_max: rad.
+        qd_max: absolute joint rate limit, rad/s.
+    """
+
+    q_min: Tuple[float, ...]
+    q_max: Tuple[float, ...]
+    qd_max: Tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Subject:
+    """The subject the parameters describe (used by :func:`scale_body`).
+
+    Attributes:
+        stature: m.
+        body_mass: kg.
+    """
+
+    stature: float
+    body_mass: float
+
+
+@dataclass(frozen=True)
+class LinkInertial:
+    """Mass properties of one link in its own frame.
+
+    Attributes:
+        mass: kg.
+        com: CoM position (m) from the link's joint, link axes.
+        inertia: 3x3 tensor (kg m^2) about the CoM, link axes.
+    """
+
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+
+
+@dataclass(frozen=True)
+class BodyModel:
+    """Complete parameter set of the 3D double inverted pendulum on a moving trunk.
+
+    Attributes:
+        subject: who the numbers describe.
+        gravity: magnitude of gravitational acceleration, m/s^2 (acts along world -z).
+        link1: lower neck rod, joint 1 (T1) to joint 2 (C0/C1).
+        rod2: upper rod of link 2, from joint 2 towards the head.
+        head: head spheroid, rigidly fixed to link 2.
+        passive: passive joint stiffness and damping.
+        limits: state limits that stop a run.
+    """
+
+    subject: Subject
+    gravity: float
+    link1: Rod
+    rod2: Rod
+    head: Head
+    passive: Passive = field(default_factory=Passive)
+    limits: Limits = field(default_factory=lambda: Limits(
+        (-1.2, -0.9, -1.4) * 2, (1.2, 0.9, 1.4) * 2, (30.0,) * N_Q))
+
+    @property
+    def joint2_position(self) -> np.ndarray:
+        """Joint 2 position (m) in the link1 frame."""
+        return np.array([0.0, 0.0, self.link1.length])
+
+    def link1_inertial(self) -> LinkInertial:
+        """Mass properties of link 1 (the lower rod)."""
+        return LinkInertial(self.link1.mass, np.array([0.0, 0.0, 0.5 * self.link1.length]),
+                            self.link1.inertia_about_com())
+
+    def link2_inertial(self) -> LinkInertial:
+        """Mass properties of link 2: upper rod and head combined (parallel-axis theorem)."""
+        parts = [
+            (self.rod2.mass, np.array([0.0, 0.0, 0.5 * self.rod2.length]),
+             self.rod2.inertia_about_com()),
+            (self.head.mass, np.asarray(self.head.com, dtype=float),
+             np.diag(np.asarray(self.head.inertia, dtype=float))),
+        ]
+        mass = sum(p[0] for p in parts)
+        com = sum(p[0] * p[1] for p in parts) / mass
+        inertia = np.zeros((3, 3))
+        for m, c, i_c in parts:
+            d = c - com
+            inertia += i_c + m * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
+        return LinkInertial(mass, com, inertia)
+
+    @property
+    def total_mass(self) -> float:
+        """Mass of both links, kg."""
+        return self.link1.mass + self.rod2.mass + self.head.mass
+
+
+def scale_body(body: BodyModel, stature: float, body_mass: float) -> BodyModel:
+    """Scale a body to another subject by geometric similarity.
+
+    Masses scale with body mass (segment mass fractions constant, as in de Leva 1996), lengths
+    and CoM offsets with stature (segment length fractions constant), inertias with
+    mass * length^2 (radii of gyration as fractions of segment length constant, de Leva 1996).
+    Passive stiffness scales like a gravitational torque per rad (mass * length) and damping
+    likewise; limits are unchanged.
+
+    Args:
+        body: the reference body (its ``subject`` says whom it describes).
+        stature: target stature, m.
+        body_mass: target body mass, kg.
+    """
+    if not (math.isfinite(stature) and 1.0 <= stature <= 2.5):
+        raise BodyConfigError(f'stature: {stature} m outside 1.0..2.5 m')
+    if not (math.isfinite(body_mass) and 20.0 <= body_mass <= 250.0):
+        raise BodyConfigError(f'body_mass: {body_mass} kg outside 20..250 kg')
+    km = body_mass / body.subject.body_mass
+    kl = stature / body.subject.stature
+
+    def rod(r: Rod) -> Rod:
+        return Rod(r.mass * km, r.length * kl, r.radius * kl)
+
+    head = Head(body.head.mass * km, tuple(c * kl for c in body.head.com),
+                tuple(i * km * kl * kl for i in body.head.inertia),
+                tuple(a * kl for a in body.head.semi_axes))
+    passive = Passive(tuple(k * km * kl for k in body.passive.stiffness),
+                      tuple(c * km * kl for c in body.passive.damping), body.passive.neutral)
+    return replace(body, subject=Subject(stature, body_mass), link1=rod(body.link1),
+                   rod2=rod(body.rod2), head=head, passive=passive)
+
+
+# ---------------------------------------------------------------------------------------------
+# YAML loading with field-named errors
+
+
+def _get(tree: Mapping[str, Any], key: str, path: str) -> Any:
+    if not isinstance(tree, Mapping):
+        raise BodyConfigError(f'{path}: expected a mapping, got {type(tree).__name__}')
+    if key not in tree:
+        raise BodyConfigError(f'{path}.{key}: missing' if path else f'{key}: missing')
+    return tree[key]
+
+
+def _number(tree: Mapping[str, Any], key: str, path: str, lo: float, hi: float) -> float:
+    name = f'{path}.{key}' if path else key
+    value = _get(tree, key, path)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise BodyConfigError(f'{name}: expected a number, got {value!r}')
+    value = float(value)
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise BodyConfigError(f'{name}: {value} outside {lo}..{hi}')
+    return value
+
+
+def _vector(tree: Mapping[str, Any], key: str, path: str, n: int, lo: float,
+            hi: float) -> Tuple[float, ...]:
+    name = f'{path}.{key}' if path else key
+    value = _get(tree, key, path)
+    if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != n:
+        raise BodyConfigError(f'{name}: expected a list of {n} numbers, got {value!r}')
+    out = []
+    for i, v in enumerate(value):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise BodyConfigError(f'{name}[{i}]: expected a number, got {v!r}')
+        v = float(v)
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise BodyConfigError(f'{name}[{i}]: {v} outside {lo}..{hi}')
+        out.append(v)
+    return tuple(out)
+
+
+def _rod(tree: Mapping[str, Any], path: str, min_mass: float) -> Rod:
+    return Rod(mass=_number(tree, 'mass', path, min_mass, 50.0),
+               length=_number(tree, 'length', path, 1e-3, 1.0),
+               radius=_number(tree, 'radius', path, 1e-3, 0.5))
+
+
+def body_from_dict(tree: Mapping[str, Any]) -> BodyModel:
+    """Build a :class:`BodyModel` from the ``body`` mapping of a body YAML file.
+
+    Raises:
+        BodyConfigError: naming the first missing or invalid field.
+    """
+    subject_t = _get(tree, 'subject', '')
+    subject = Subject(stature=_number(subject_t, 'stature', 'subject', 1.0, 2.5),
+                      body_mass=_number(subject_t, 'body_mass', 'subject', 20.0, 250.0))
+    gravity = _number(tree, 'gravity', '', 0.0, 30.0)
+    link1 = _rod(_get(tree, 'link1', ''), 'link1', 1e-3)
+    link2_t = _get(tree, 'link2', '')
+    rod2 = _rod(_get(link2_t, 'rod', 'link2'), 'link2.rod', 0.0)
+    head_t = _get(link2_t, 'head', 'link2')
+    head = Head(mass=_number(head_t, 'mass', 'link2.head', 1e-2, 50.0),
+                com=_vector(head_t, 'com', 'link2.head', 3, -1.0, 1.0),
+                inertia=_vector(head_t, 'inertia', 'link2.head', 3, 1e-6, 10.0),
+                semi_axes=_vector(head_t, 'semi_axes', 'link2.head', 3, 1e-3, 0.5))
+    ixx, iyy, izz = head.inertia
+    if ixx + iyy < izz or iyy + izz < ixx or izz + ixx < iyy:
+        raise BodyConfigError('link2.head.inertia: principal moments violate the triangle '
+                              'inequality (not a physical rigid body)')
+    passive_t = tree.get('passive', {}) or {}
+    passive = Passive(
+        stiffness=_vector(passive_t, 'stiffness', 'passive', N_Q, 0.0, 1e4)
+        if 'stiffness' in passive_t else Passive.stiffness,
+        damping=_vector(passive_t, 'damping', 'passive', N_Q, 0.0, 1e3)
+        if 'damping' in passive_t else Passive.damping,
+        neutral=_vector(passive_t, 'neutral', 'passive', N_Q, -math.pi, math.pi)
+        if 'neutral' in passive_t else Passive.neutral)
+    limits_t = _get(tree, 'limits', '')
+    limits = Limits(q_min=_vector(limits_t, 'q_min', 'limits', N_Q, -math.pi, 0.0),
+                    q_max=_vector(limits_t, 'q_max', 'limits', N_Q, 0.0, math.pi),
+                    qd_max=_vector(limits_t, 'qd_max', 'limits', N_Q, 0.0, 1e3))
+    for i, name in enumerate(JOINT_NAMES[:]):
+        if abs(limits.q_min[i]) >= 0.5 * math.pi and name.endswith('roll'):
+            raise BodyConfigError(f'limits.q_min[{i}]: |roll| must stay below pi/2 '
+                                  '(gimbal lock of the pitch-roll-yaw gimbal)')
+        if abs(limits.q_max[i]) >= 0.5 * math.pi and name.endswith('roll'):
+            raise BodyConfigError(f'limits.q_max[{i}]: |roll| must stay below pi/2 '
+                                  '(gimbal lock of the pitch-roll-yaw gimbal)')
+    return BodyModel(subject=subject, gravity=gravity, link1=link1, rod2=rod2, head=head,
+                     passive=passive, limits=limits)
+
+
+def load_body(path: Union[str, Path]) -> BodyModel:
+    """Load a body YAML file (top-level key ``body``), optionally scaled.
+
+    If the file has ``body.scale_to: {stature, body_mass}``, the result is scaled with
+    :func:`scale_body`.
+
+    Raises:
+        BodyConfigError: the file cannot be read or a field is missing or invalid (named).
+    """
+    path = Path(path)
+    try:
+        tree = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise BodyConfigError(f'{path}: cannot read ({exc.strerror})') from exc
+    except yaml.YAMLError as exc:
+        raise BodyConfigError(f'{path}: not valid YAML ({exc})') from exc
+    try:
+        body_t = _get(tree if isinstance(tree, Mapping) else {}, 'body', '')
+        body = body_from_dict(body_t)
+        scale_t = body_t.get('scale_to')
+        if scale_t is not None:
+            body = scale_body(body, _number(scale_t, 'stature', 'scale_to', 1.0, 2.5),
+                              _number(scale_t, 'body_mass', 'scale_to', 20.0, 250.0))
+    except BodyConfigError as exc:
+        raise BodyConfigError(f'{path}: body.{exc}') from None
+    return body
+
+
+def default_body_path() -> Path:
+    """Path of the installed default body file (share/headneck_plant/config)."""
+    from headneck_plant.resources import config_path
+    return config_path('body_50th_male.yaml')
