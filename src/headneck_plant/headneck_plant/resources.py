@@ -1,17 +1,26 @@
-"""Locate the installed configuration files (share/<package>/config) through the ament index."""
+"""Locate configuration files: installed share/<package>/config, or $HEADNECK_CONFIG_DIR."""
 
+import os
 from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 
 
 def config_path(name: str, package: str = 'headneck_plant') -> Path:
-    """Return the installed path of config file ``name`` of ``package``.
+    """Return the path of config file ``name`` (may contain a subdirectory) of ``package``.
+
+    If $HEADNECK_CONFIG_DIR is set (development shells, see scripts/dev_env.sh), the file is
+    taken from there; otherwise from the installed ``share/<package>/config``.
 
     Raises:
-        FileNotFoundError: the package is not on AMENT_PREFIX_PATH (source the workspace's
-            install/setup.sh) or the file is not installed.
+        FileNotFoundError: naming the directory searched and what to do.
     """
+    override = os.environ.get('HEADNECK_CONFIG_DIR')
+    if override:
+        path = Path(override) / name
+        if not path.is_file():
+            raise FileNotFoundError(f'{path}: no such config file (HEADNECK_CONFIG_DIR is set)')
+        return path
     try:
         share = Path(get_package_share_directory(package))
     except PackageNotFoundError as exc:

@@ -1,0 +1,71 @@
+"""Helpers for tests that start nodes as real processes (used by every package's tests).
+
+Each call of :func:`ros_test_env` gives a fresh DDS domain on localhost only, so concurrent
+test runs (and parallel developers) never see each other's topics.
+"""
+
+import os
+from pathlib import Path
+import random
+import signal
+import subprocess
+import sys
+from typing import Dict, List, Mapping, Optional, Sequence
+
+_USED_DOMAINS: set = set()
+
+
+def ros_test_env(extra: Optional[Mapping[str, str]] = None) -> Dict[str, str]:
+    """Environment for child processes: unique ROS_DOMAIN_ID (1..200), localhost discovery."""
+    rng = random.Random(os.getpid() ^ random.getrandbits(32))
+    while True:
+        domain = rng.randint(1, 200)
+        if domain not in _USED_DOMAINS:
+            _USED_DOMAINS.add(domain)
+            break
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    if extra:
+        env.update(extra)
+    return env
+
+
+def start_node(module: str, args: Sequence[str] = (), env: Optional[Mapping[str, str]] = None,
+               log: Optional[Path] = None) -> subprocess.Popen:
+    """Start ``python -m module args`` (a node's main) in its own process group."""
+    out = open(log, 'wb') if log is not None else subprocess.DEVNULL
+    return subprocess.Popen([sys.executable, '-m', module, *args], env=dict(env or os.environ),
+                            stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def ros_args(params: Mapping[str, object] = (), params_file: Optional[Path] = None,
+             remaps: Mapping[str, str] = ()) -> List[str]:
+    """Build ``--ros-args -p k:=v ... --params-file f -r a:=b`` for a node process."""
+    out = ['--ros-args']
+    for k, v in dict(params).items():
+        if isinstance(v, bool):
+            v = 'true' if v else 'false'
+        out += ['-p', f'{k}:={v}']
+    if params_file is not None:
+        out += ['--params-file', str(params_file)]
+    for a, b in dict(remaps).items():
+        out += ['-r', f'{a}:={b}']
+    return out
+
+
+def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    """SIGINT, then SIGTERM, then SIGKILL the process group; return the exit code."""
+    for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+        if proc.poll() is not None:
+            break
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(wait)
+        except subprocess.TimeoutExpired:
+            continue
+    return proc.wait()
