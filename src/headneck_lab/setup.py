@@ -28,6 +28,12 @@ setup(
     entry_points={
         'console_scripts': [
             'recorder_node = headneck_lab.recorder_node:main',
+            'launch_trial = headneck_lab.launcher:main',
+            'topic = headneck_lab.inspect:main',
+            'bag = headneck_lab.bag_cli:main',
+            'simulate = headneck_lab.simulator:main',
+            'report = headneck_lab.report:main',
+            'fit = headneck_lab.fitting:main',
         ],
     },
 )
