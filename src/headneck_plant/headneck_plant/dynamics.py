@@ -25,8 +25,8 @@ import casadi as ca
 import numpy as np
 
 from headneck_plant.conventions import (
-    N_BASE_INPUT, N_JOINT_STATE, N_PERTURBATION, N_Q, N_STATE, STATE_P_BASE, STATE_Q, STATE_QD,
-    STATE_RPY_BASE, STATE_V_BASE, STATE_W_BASE)
+    N_BASE_INPUT, N_JOINT_STATE, N_PERTURBATION, N_Q, N_STATE, STATE_Q, STATE_QD, STATE_RPY_BASE,
+    STATE_V_BASE, STATE_W_BASE)
 from headneck_plant.model import BodyModel
 
 Sym = Union[ca.SX, ca.MX]
@@ -126,9 +126,10 @@ class Dynamics:
     - ``head(x) -> (pos, displacement, vel, quat, omega_rel, omega_world, angles,
       angle_rates)``: head CoM position (m) from the trunk origin (joint 1), its displacement
       from the neutral (q = 0) position (the paper's X_RH is ``displacement[0]``) and its
-      velocity (m/s) relative to the trunk, all in the trunk frame; head orientation relative to the trunk as quaternion [x, y, z, w];
-      head angular velocity relative to the trunk (trunk frame) and in the world (world frame),
-      rad/s; head [pitch, roll, yaw] relative to the trunk (rad, gimbal convention) and rates.
+      velocity (m/s) relative to the trunk, all in the trunk frame; head orientation relative
+      to the trunk as quaternion [x, y, z, w]; head angular velocity relative to the trunk
+      (trunk frame) and in the world (world frame), rad/s; head [pitch, roll, yaw] relative to
+      the trunk (rad, gimbal convention) and their rates (rad/s).
     - ``energy(q, qd) -> (kinetic, potential)``: J, for a trunk at rest, potential zero at z=0.
     - ``points(q) -> (joint2, com1, com2)``: positions in the trunk frame, m.
     """
