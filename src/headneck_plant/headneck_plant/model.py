@@ -274,7 +274,9 @@ def body_from_dict(tree: Mapping[str, Any]) -> BodyModel:
     if ixx + iyy < izz or iyy + izz < ixx or izz + ixx < iyy:
         raise BodyConfigError('link2.head.inertia: principal moments violate the triangle '
                               'inequality (not a physical rigid body)')
-    passive_t = tree.get('passive', {}) or {}
+    passive_t = tree.get('passive') or {}
+    if not isinstance(passive_t, Mapping):
+        raise BodyConfigError(f'passive: expected a mapping, got {type(passive_t).__name__}')
     passive = Passive(
         stiffness=_vector(passive_t, 'stiffness', 'passive', N_Q, 0.0, 1e4)
         if 'stiffness' in passive_t else Passive.stiffness,
@@ -313,8 +315,12 @@ def load_body(path: Union[str, Path]) -> BodyModel:
         raise BodyConfigError(f'{path}: cannot read ({exc.strerror})') from exc
     except yaml.YAMLError as exc:
         raise BodyConfigError(f'{path}: not valid YAML ({exc})') from exc
+    if not isinstance(tree, Mapping) or 'body' not in tree:
+        raise BodyConfigError(f'{path}: body: missing (expected a top-level key body)')
+    body_t = tree['body']
+    if not isinstance(body_t, Mapping):
+        raise BodyConfigError(f'{path}: body: expected a mapping, got {type(body_t).__name__}')
     try:
-        body_t = _get(tree if isinstance(tree, Mapping) else {}, 'body', '')
         body = body_from_dict(body_t)
         scale_t = body_t.get('scale_to')
         if scale_t is not None:
