@@ -15,8 +15,10 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config',
-         glob(os.path.join(config_dir, 'profiles/*.yaml')) + glob(os.path.join(config_dir, 'player.yaml'))),
+        ('share/' + package_name + '/config', glob(os.path.join(config_dir, 'player.yaml'))),
+        # Profiles keep their subdirectory: signals.load_profile looks in config/profiles.
+        ('share/' + package_name + '/config/profiles',
+         glob(os.path.join(config_dir, 'profiles', '*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

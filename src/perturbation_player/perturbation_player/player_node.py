@@ -1,0 +1,295 @@
+"""Perturbation player node: publishes the trunk perturbation d_k on /trunk/accel.
+
+geometry_msgs/AccelStamped, frame ``world``: ``accel.linear`` = trunk linear acceleration
+(m/s^2), ``accel.angular`` = trunk angular acceleration (rad/s^2), world frame (REP-103),
+gravity not included; ``header.stamp`` = t_k.
+
+Modes:
+- ``realtime``: a 200 Hz steady (wall) timer; t_k = start time (ROS clock) + k dt; late
+  callbacks skip samples (counted), never burst.
+- ``lockstep`` (``use_sim_time:=true``): on each /clock t_k, publish d_k stamped t_k, exactly
+  once per tick (repeated or backwards stamps are dropped and counted). The /clock callback is
+  this mode's tick.
+
+All the math is in :mod:`perturbation_player.signals` and :mod:`perturbation_player.timing`;
+this file only wires parameters, QoS, topics and timing. A bad profile/CSV/bag makes main()
+exit with code 2 and a message naming the file and line/field.
+"""
+
+from collections import deque
+import sys
+from typing import Deque, List, Optional, Tuple
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import AccelStamped
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from perturbation_player.signals import load_source, ProfileError, SOURCES
+from perturbation_player.timing import (
+    AT_END, LockstepGate, NS_PER_S, RealtimeTicker, SampleCursor)
+
+DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+"""Perturbation samples: a lost sample is a wrong trial (reliable); depth 10 = 50 ms slack."""
+
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+"""/clock in lockstep: every tick must arrive, the player answers each one (reliable)."""
+
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+"""1 Hz status, reliable as the diagnostics aggregator expects; depth 10 = 10 s."""
+
+POLL_PERIOD = 0.01
+"""s, our choice: steady-clock poll for matched subscribers / pending ticks / exit (100 Hz)."""
+
+EXIT_GRACE = 0.5
+"""s, our choice: keep spinning after the last sample before exiting so it is delivered."""
+
+MAX_PENDING = 1000
+"""Our choice: lockstep ticks kept while waiting for subscribers (5 s of 200 Hz)."""
+
+MODES = ('realtime', 'lockstep')
+
+
+def _descriptor(text: str, ptype: int, *, fmin: Optional[float] = None,
+                fmax: Optional[float] = None, imin: Optional[int] = None,
+                imax: Optional[int] = None) -> ParameterDescriptor:
+    desc = ParameterDescriptor(description=text, type=ptype, read_only=True)
+    if fmin is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=fmin, to_value=fmax,
+                                                        step=0.0)]
+    if imin is not None:
+        desc.integer_range = [IntegerRange(from_value=imin, to_value=imax, step=1)]
+    return desc
+
+
+def _ns_to_time(ns: int) -> Time:
+    sec, nanosec = divmod(int(ns), NS_PER_S)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+class PlayerNode(Node):
+    """The player; raises ProfileError (bad file) or ValueError (bad parameter) when built."""
+
+    def __init__(self) -> None:
+        super().__init__('perturbation_player')
+        s, d, i, b = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
+                      ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_BOOL)
+        p = self.declare_parameter
+        self.profile_spec = p('profile', 'ap_0p3_4p0', _descriptor(
+            'synth: profile name in config/profiles or YAML path; csv: CSV path; bag: rosbag2 '
+            'directory or .mcap file', s)).value
+        self.source = p('source', 'synth', _descriptor(
+            f'where samples come from: {", ".join(SOURCES)}', s)).value
+        self.bag_topic = p('bag_topic', '/trunk/accel', _descriptor(
+            'AccelStamped topic read from the bag (source bag)', s)).value
+        self.rate = p('rate', 200.0, _descriptor(
+            'Hz, publication rate (the stack ticks at 200 Hz, dt 5 ms)', d,
+            fmin=1.0, fmax=2000.0)).value
+        self.source_rate = p('source_rate', 0.0, _descriptor(
+            'Hz, required rate of a CSV/bag source (0 = any uniform rate, resampled)', d,
+            fmin=0.0, fmax=100000.0)).value
+        self.mode = p('mode', 'realtime', _descriptor(
+            'realtime (wall timer) or lockstep (one sample per /clock tick, use_sim_time)',
+            s)).value
+        self.wait_for_subscribers = p('wait_for_subscribers', 0, _descriptor(
+            'start only once this many subscribers are matched on the output topic', i,
+            imin=0, imax=100)).value
+        self.at_end = p('at_end', 'zeros', _descriptor(
+            f'after the profile: {", ".join(AT_END)}', s)).value
+        self.exit_on_end = p('exit_on_end', False, _descriptor(
+            'exit (code 0) once the profile has finished (not with at_end loop)', b)).value
+        self.n_periods = p('n_periods', 0, _descriptor(
+            'multisine periods override (0 = as in the profile)', i, imin=0, imax=10000)).value
+        self.start_time = p('start_time', 0.0, _descriptor(
+            's, lockstep: sim time at which the profile starts (zeros before)', d,
+            fmin=0.0, fmax=1.0e6)).value
+        self.frame_id = p('frame_id', 'world', _descriptor(
+            'header.frame_id of the output (d is in the world frame)', s)).value
+        for name, value, choices in (('source', self.source, SOURCES),
+                                     ('mode', self.mode, MODES),
+                                     ('at_end', self.at_end, AT_END)):
+            if value not in choices:
+                raise ValueError(f'parameter {name}: {value!r} is not one of '
+                                 f'{", ".join(choices)}')
+        use_sim_time = self.get_parameter('use_sim_time').value
+        if self.mode == 'lockstep' and not use_sim_time:
+            raise ValueError('parameter mode: lockstep needs use_sim_time:=true')
+
+        self.profile = load_source(
+            self.source, self.profile_spec, topic=self.bag_topic,
+            rate=self.source_rate or None, n_periods=self.n_periods or None)
+        self.dt_ns = int(round(NS_PER_S / self.rate))
+        self.cursor = SampleCursor(self.profile.samples(1.0 / self.rate), self.at_end)
+        self.get_logger().info(
+            f'profile {self.profile.name!r} ({self.source}): {self.cursor.n} samples, '
+            f'{self.profile.duration:.3f} s at {self.rate:g} Hz, mode {self.mode}, '
+            f'crest factor {self.profile.crest_factor}')
+
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.pub = self.create_publisher(AccelStamped, '/trunk/accel', DATA_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                              DIAGNOSTICS_QOS)
+        self.ticker = RealtimeTicker(self.rate)
+        self.gate = LockstepGate(self.dt_ns, int(round(self.start_time * NS_PER_S)))
+        self.pending: Deque[Tuple[int, int]] = deque(maxlen=MAX_PENDING)
+        self.dropped_pending = 0
+        self.started = False
+        self.finished_passes = 0
+        self.t0_ros_ns = 0
+        self.exit_at: Optional[float] = None
+        self.done = False
+        if self.mode == 'lockstep':
+            self.create_subscription(ClockMsg, '/clock', self._on_clock, CLOCK_QOS)
+        else:
+            self.create_timer(1.0 / self.rate, self._on_timer, clock=self.steady)
+        self.create_timer(POLL_PERIOD, self._on_poll, clock=self.steady)
+        self.create_timer(1.0, self._on_diagnostics, clock=self.steady)
+
+    # ------------------------------------------------------------------ helpers
+
+    def _now(self) -> float:
+        return self.steady.now().nanoseconds * 1e-9
+
+    def _ready(self) -> bool:
+        return self.pub.get_subscription_count() >= self.wait_for_subscribers
+
+    def _publish(self, k: int, stamp_ns: int, jitter_now: Optional[float] = None) -> None:
+        d = self.cursor.value(k)
+        msg = AccelStamped()
+        msg.header.stamp = _ns_to_time(stamp_ns)
+        msg.header.frame_id = self.frame_id
+        (msg.accel.linear.x, msg.accel.linear.y, msg.accel.linear.z,
+         msg.accel.angular.x, msg.accel.angular.y, msg.accel.angular.z) = (
+            float(v) for v in d)
+        self.pub.publish(msg)
+        if self.cursor.finished(k):
+            passes = self.cursor.pass_index(k)
+            if passes > self.finished_passes:
+                self.finished_passes = passes
+                self.get_logger().info(
+                    f'profile finished ({self.profile.name}, {self.cursor.n} samples, '
+                    f'pass {passes}; now {self.at_end})')
+                if self.exit_on_end and self.at_end != 'loop' and self.exit_at is None:
+                    self.exit_at = self._now() + EXIT_GRACE
+
+    # ------------------------------------------------------------------ realtime
+
+    def _on_timer(self) -> None:
+        now = self._now()
+        if not self.ticker.started:
+            if not self._ready():
+                return
+            self.ticker.start(now)
+            self.t0_ros_ns = self.get_clock().now().nanoseconds
+            self.started = True
+            self.get_logger().info('started (real time)')
+        k = self.ticker.tick(now)
+        self._publish(k, self.t0_ros_ns + k * self.dt_ns)
+
+    # ------------------------------------------------------------------ lockstep
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        stamp_ns = int(msg.clock.sec) * NS_PER_S + int(msg.clock.nanosec)
+        result = self.gate.accept(stamp_ns)
+        if result.k is None:
+            self.get_logger().warn(f'/clock {stamp_ns} ns dropped: {result.reason}',
+                                   throttle_duration_sec=1.0)
+            return
+        if not result.on_grid:
+            self.get_logger().warn(
+                f'/clock {stamp_ns} ns is not on the {self.rate:g} Hz grid: nearest sample '
+                f'{result.k} used', throttle_duration_sec=1.0)
+        if not self.started and not self._ready():
+            if len(self.pending) == self.pending.maxlen:
+                self.dropped_pending += 1
+            self.pending.append((result.k, stamp_ns))
+            return
+        self._flush_pending()
+        self._publish(result.k, stamp_ns)
+        self.ticker.stats.record(0.0, self._now())
+
+    def _flush_pending(self) -> None:
+        if not self.started:
+            self.started = True
+            self.get_logger().info('started (lockstep)')
+        while self.pending:
+            k, stamp_ns = self.pending.popleft()
+            self._publish(k, stamp_ns)
+            self.ticker.stats.record(0.0, self._now())
+
+    # ------------------------------------------------------------------ housekeeping
+
+    def _on_poll(self) -> None:
+        if self.mode == 'lockstep' and self.pending and self._ready():
+            self._flush_pending()
+        if self.exit_at is not None and self._now() >= self.exit_at:
+            self.done = True
+
+    def _on_diagnostics(self) -> None:
+        stats = self.ticker.stats
+        rate, jitter_rms, jitter_max = stats.window_report(self._now())
+        problems = stats.missed + self.gate.duplicates + self.gate.backwards + \
+            self.gate.off_grid + self.dropped_pending
+        if not self.started:
+            state = f'waiting for {self.wait_for_subscribers} subscriber(s)'
+        elif self.finished_passes and self.at_end != 'loop':
+            state = 'finished'
+        else:
+            state = 'playing'
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if problems else DiagnosticStatus.OK,
+            name='perturbation_player: /trunk/accel', hardware_id='perturbation_player',
+            message=state)
+        values: List[Tuple[str, object]] = [
+            ('profile', self.profile.name), ('source', self.source), ('mode', self.mode),
+            ('samples_published', stats.published), ('profile_samples', self.cursor.n),
+            ('rate_hz', f'{rate:.2f}'), ('jitter_rms_ms', f'{jitter_rms * 1e3:.3f}'),
+            ('jitter_max_ms', f'{jitter_max * 1e3:.3f}'), ('missed_ticks', stats.missed),
+            ('clock_duplicates', self.gate.duplicates),
+            ('clock_backwards', self.gate.backwards), ('clock_off_grid', self.gate.off_grid),
+            ('pending_dropped', self.dropped_pending),
+        ]
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values]
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(arr)
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """Run the player; return 0 on a normal end, 2 on a bad file or parameter."""
+    rclpy.init(args=args)
+    node: Optional[PlayerNode] = None
+    code = 0
+    try:
+        try:
+            node = PlayerNode()
+        except (ProfileError, ValueError) as exc:
+            # Reported on stderr and as the exit code (a bad file or parameter).
+            print(f'perturbation_player: error: {exc}', file=sys.stderr, flush=True)
+            code = 2
+        while node is not None and rclpy.ok() and not node.done:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

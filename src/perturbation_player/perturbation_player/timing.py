@@ -1,0 +1,188 @@
+"""Tick bookkeeping of the player (ROS-free): which sample to publish when, and statistics.
+
+- :class:`SampleCursor`: sample index k -> d_k (6), with the end-of-profile behaviour.
+- :class:`RealtimeTicker`: wall-clock ticks at a fixed rate: tick index from elapsed time
+  (a late tick skips the samples it missed and counts them; it never catches up in a burst),
+  jitter = callback time - nominal tick time.
+- :class:`LockstepGate`: /clock stamps -> tick indices, exactly once per tick, in order.
+
+Times: wall/steady times in s (float), sim times in integer ns.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Optional, Tuple
+
+import numpy as np
+
+AT_END = ('zeros', 'hold', 'loop')
+"""End-of-profile behaviours: publish zeros, hold the last sample, or restart the profile."""
+
+NS_PER_S = 1_000_000_000
+
+
+class SampleCursor:
+    """d_k for tick k of a sampled profile.
+
+    Args:
+        samples: (n, 6) d at t_k = k dt.
+        at_end: one of AT_END, what k >= n gives.
+
+    ``k < 0`` (before the start) gives zeros.
+    """
+
+    def __init__(self, samples: np.ndarray, at_end: str = 'zeros'):
+        if at_end not in AT_END:
+            raise ValueError(f'at_end: {at_end!r} is not one of {", ".join(AT_END)}')
+        samples = np.asarray(samples, dtype=float)
+        if samples.ndim != 2 or samples.shape[1] != 6:
+            raise ValueError(f'samples must have shape (n, 6), got {samples.shape}')
+        if at_end in ('hold', 'loop') and samples.shape[0] == 0:
+            raise ValueError(f'at_end {at_end!r} needs a non-empty profile')
+        self.samples = samples
+        self.at_end = at_end
+        self.n = samples.shape[0]
+
+    def value(self, k: int) -> np.ndarray:
+        """d_k (6)."""
+        if k < 0:
+            return np.zeros(6)
+        if k < self.n:
+            return self.samples[k]
+        if self.at_end == 'zeros':
+            return np.zeros(6)
+        if self.at_end == 'hold':
+            return self.samples[-1]
+        return self.samples[k % self.n]
+
+    def finished(self, k: int) -> bool:
+        """True from the first tick after the last sample (k >= n)."""
+        return k >= self.n
+
+    def pass_index(self, k: int) -> int:
+        """How many times the profile has been completed before tick k (loop counting)."""
+        return k // self.n if self.n > 0 and k >= 0 else 0
+
+
+@dataclass
+class TickStats:
+    """Counters since start and per reporting window (reset by :meth:`window_reset`).
+
+    Attributes:
+        published: samples published since start.
+        missed: ticks skipped because a callback came late (real time).
+        jitter_max: s, largest |callback time - nominal time| in the window.
+        jitter_sq: s^2, sum of squared jitter in the window.
+        window_ticks: ticks in the window.
+        window_start: s, steady time at which the window began (None before the first tick).
+    """
+
+    published: int = 0
+    missed: int = 0
+    jitter_max: float = 0.0
+    jitter_sq: float = 0.0
+    window_ticks: int = 0
+    window_start: Optional[float] = None
+
+    def record(self, jitter: float, now: float) -> None:
+        self.published += 1
+        self.window_ticks += 1
+        self.jitter_max = max(self.jitter_max, abs(jitter))
+        self.jitter_sq += jitter * jitter
+        if self.window_start is None:
+            self.window_start = now
+
+    def window_report(self, now: float) -> Tuple[float, float, float]:
+        """(rate Hz, jitter RMS s, jitter max s) of the window ending now; then reset it."""
+        span = now - self.window_start if self.window_start is not None else 0.0
+        rate = self.window_ticks / span if span > 0.0 else 0.0
+        rms = math.sqrt(self.jitter_sq / self.window_ticks) if self.window_ticks else 0.0
+        out = (rate, rms, self.jitter_max)
+        self.window_ticks, self.jitter_sq, self.jitter_max = 0, 0.0, 0.0
+        self.window_start = now
+        return out
+
+
+class RealtimeTicker:
+    """Tick indices for a wall-clock timer of ``rate`` Hz started at steady time t0 (s).
+
+    At a callback at time ``now`` the tick is k = max(k_last + 1, floor((now - t0) rate)):
+    the next tick normally, or the current one if callbacks were late (the skipped ticks are
+    counted in ``stats.missed``). Jitter = now - (t0 + k / rate), in s.
+    """
+
+    def __init__(self, rate: float):
+        if not (math.isfinite(rate) and rate > 0.0):
+            raise ValueError(f'rate must be > 0 Hz (got {rate})')
+        self.rate = float(rate)
+        self.t0: Optional[float] = None
+        self.last_k = -1
+        self.stats = TickStats()
+
+    @property
+    def started(self) -> bool:
+        return self.t0 is not None
+
+    def start(self, now: float) -> None:
+        self.t0 = float(now)
+
+    def tick(self, now: float) -> int:
+        """Tick index for a callback at steady time now (s); start() must have been called."""
+        if self.t0 is None:
+            raise RuntimeError('RealtimeTicker.tick() before start()')
+        # 1e-9: round-off guard of the floor on an exact tick time.
+        k = max(self.last_k + 1, math.floor((now - self.t0) * self.rate + 1e-9))
+        self.stats.missed += k - self.last_k - 1
+        self.last_k = k
+        self.stats.record(now - (self.t0 + k / self.rate), now)
+        return k
+
+
+@dataclass
+class GateResult:
+    """Outcome of a /clock stamp: ``k`` (tick index) if accepted, else ``reason``.
+
+    Attributes:
+        k: tick index (may be negative before ``t0_ns``), None if rejected.
+        on_grid: True if the stamp is exactly t0 + k dt; else k is the nearest tick.
+        reason: 'duplicate' or 'backwards' if rejected, else ''.
+    """
+
+    k: Optional[int]
+    on_grid: bool = True
+    reason: str = ''
+
+
+@dataclass
+class LockstepGate:
+    """Accept /clock stamps in strictly increasing order, each once.
+
+    Attributes:
+        dt_ns: tick length in ns (round(1e9 / rate)).
+        t0_ns: sim time (ns) of profile time 0.
+        last_ns: last accepted stamp (ns), None before the first.
+        duplicates, backwards, off_grid: counts of rejected repeats, rejected out-of-order
+            stamps, and accepted stamps not on the tick grid.
+    """
+
+    dt_ns: int
+    t0_ns: int = 0
+    last_ns: Optional[int] = None
+    duplicates: int = 0
+    backwards: int = 0
+    off_grid: int = 0
+
+    def accept(self, stamp_ns: int) -> GateResult:
+        if self.last_ns is not None and stamp_ns == self.last_ns:
+            self.duplicates += 1
+            return GateResult(None, reason='duplicate')
+        if self.last_ns is not None and stamp_ns < self.last_ns:
+            self.backwards += 1
+            return GateResult(None, reason='backwards')
+        self.last_ns = stamp_ns
+        rel = stamp_ns - self.t0_ns
+        k, rem = divmod(rel, self.dt_ns)
+        if rem != 0:
+            self.off_grid += 1
+            return GateResult(int(round(rel / self.dt_ns)), on_grid=False)
+        return GateResult(int(k))
