@@ -1,0 +1,559 @@
+"""ROS-free plant loop: state, tick counter, input validation, zero-order hold, limit stop.
+
+:class:`PlantLoop` holds the plant state x_k (24, layout in :mod:`headneck_plant.conventions`)
+and the tick index k, with the stamp t_k = t0 + k * dt (integer nanoseconds). Inputs are
+offered with their stamps, validated and stored; :meth:`PlantLoop.advance` integrates
+x_k -> x_{k+1} over [t_k, t_{k+1}) with the held torque and perturbation (zero-order hold),
+as in the tick protocol of docs/interfaces.md:
+
+- lockstep: the caller advances only when :meth:`PlantLoop.ready` (u_k and d_k with stamp t_k
+  are held);
+- real time: the caller advances on its own clock; if u_k is missing, the last accepted command
+  is applied and a deadline miss is counted; the perturbation is the latest accepted one.
+
+After each step the new state is checked against ``BodyModel.limits`` and for finiteness; a
+violation raises :class:`PlantLimitError` and the loop stops (the state stays x_k).
+
+Stamp rules for an offered input (checked in this order, first failing rule is the reason):
+
+- ``malformed``: wrong length; ``non_finite``: NaN or inf; ``out_of_range``: a torque
+  component beyond ``max_torque`` or ``|a|`` / ``|alpha|`` (Euclidean norms) beyond
+  ``max_linear_accel`` / ``max_angular_accel``;
+- ``out_of_order``: older than the last accepted input of the same kind;
+- ``stale``: older than the current tick t_k (for the real-time perturbation: older than
+  t_k - ``perturbation_max_age``, since the player ticks on its own timer);
+- ``future``: newer than t_k (a command answers a published state, so it cannot be newer;
+  nor can a lockstep perturbation, which answers /clock t_k). Real-time perturbations may be
+  newer (the player's timer runs ahead by up to a tick).
+
+An input with the same stamp as the held one replaces it (last writer wins).
+"""
+
+from collections import deque
+from dataclasses import dataclass, field
+import math
+from typing import Deque, Dict, List, Optional, Sequence, Tuple
+
+import casadi as ca
+import numpy as np
+
+from headneck_plant.codegen import compile_functions, load_compiled
+from headneck_plant.conventions import (
+    JOINT_NAMES, N_PERTURBATION, N_Q, N_STATE, STATE_Q, STATE_QD)
+from headneck_plant.dynamics import Dynamics
+from headneck_plant.integrator import IntegratorSettings, rk4
+from headneck_plant.model import BodyModel
+
+NS_PER_S = 1_000_000_000
+
+COMMAND = 'command'
+"""Input kind: joint torques u (N m, 6, JOINT_NAMES order)."""
+PERTURBATION = 'perturbation'
+"""Input kind: trunk perturbation d = [a (m/s^2), alpha (rad/s^2)] (6, world frame)."""
+INPUT_KINDS: Tuple[str, ...] = (COMMAND, PERTURBATION)
+
+REJECT_REASONS: Tuple[str, ...] = (
+    'malformed', 'non_finite', 'out_of_range', 'out_of_order', 'stale', 'future')
+"""Every reason an offered input can be rejected for (see the module docstring)."""
+
+BACKENDS: Tuple[str, ...] = ('casadi', 'compiled')
+"""casadi: the SX virtual machine (bit-identical to PlantIntegrator.step); compiled: the same
+function generated to C and compiled (headneck_plant.codegen), identical to round-off and about
+25x faster per tick (measured: 6 us vs 150 us median, see the report of issue 2)."""
+
+_STATE_NAMES: Tuple[str, ...] = (
+    *(f'{n} position' for n in JOINT_NAMES), *(f'{n} velocity' for n in JOINT_NAMES),
+    'trunk p_x', 'trunk p_y', 'trunk p_z', 'trunk v_x', 'trunk v_y', 'trunk v_z',
+    'trunk roll', 'trunk pitch', 'trunk yaw', 'trunk w_x', 'trunk w_y', 'trunk w_z')
+
+
+class PlantLimitError(RuntimeError):
+    """The state left the joint limits or became non-finite; the run must stop.
+
+    Attributes:
+        name: the joint (JOINT_NAMES) or state component that failed.
+        quantity: 'position' (rad), 'velocity' (rad/s) or 'state' (non-finite).
+        value: the offending value.
+        limit: the violated limit (nan for non-finite).
+        k: index of the tick whose step failed (x_k -> x_{k+1}).
+        x_next: the rejected state (24).
+    """
+
+    def __init__(self, name: str, quantity: str, value: float, limit: float, k: int,
+                 x_next: np.ndarray) -> None:
+        if quantity == 'state':
+            text = f'{name} is non-finite ({value}) after step {k} -> {k + 1}'
+        else:
+            unit = 'rad' if quantity == 'position' else 'rad/s'
+            text = (f'joint {name} {quantity} {value:.6g} {unit} beyond its limit '
+                    f'{limit:.6g} {unit} after step {k} -> {k + 1}')
+        super().__init__(text)
+        self.name = name
+        self.quantity = quantity
+        self.value = value
+        self.limit = limit
+        self.k = k
+        self.x_next = x_next
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    """Settings of :class:`PlantLoop`.
+
+    Attributes:
+        integrator: tick length dt (s) and RK4 substeps.
+        lockstep: True: ``ready`` requires u_k (and d_k if ``require_perturbation``);
+            False (real time): the caller ticks on its own clock, missing commands are deadline
+            misses.
+        require_perturbation: lockstep only: wait for d_k stamped t_k as well (False: use the
+            latest accepted perturbation, zeros before the first; a run without a player).
+        max_torque: N m, per component; our choice 100, far above the MPC's +-20 N m bounds
+            (paper), so only a broken controller trips it.
+        max_linear_accel: m/s^2, norm of a; our choice 50 (5 g), far above seated torso
+            perturbations (references.md: Forbes et al. 2013 multisines).
+        max_angular_accel: rad/s^2, norm of alpha; our choice 100.
+        perturbation_max_age: s, real time only: a perturbation older than t_k minus this is
+            stale; our choice 0.05 (10 ticks, the data QoS depth).
+        backend: 'casadi' or 'compiled' (see BACKENDS).
+        t0_ns: stamp of tick 0, ns (lockstep 0; real time the wall clock at start).
+    """
+
+    integrator: IntegratorSettings = IntegratorSettings()
+    lockstep: bool = True
+    require_perturbation: bool = True
+    max_torque: float = 100.0
+    max_linear_accel: float = 50.0
+    max_angular_accel: float = 100.0
+    perturbation_max_age: float = 0.05
+    backend: str = 'casadi'
+    t0_ns: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ('max_torque', 'max_linear_accel', 'max_angular_accel',
+                     'perturbation_max_age'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name}: must be finite and > 0, got {value}')
+        if self.backend not in BACKENDS:
+            raise ValueError(f'backend: expected one of {BACKENDS}, got {self.backend!r}')
+        if self.t0_ns < 0:
+            raise ValueError(f't0_ns: must be >= 0, got {self.t0_ns}')
+        dt_ns = self.integrator.dt * NS_PER_S
+        if not (dt_ns >= 1.0 and abs(dt_ns - round(dt_ns)) < 1e-3):
+            raise ValueError(f'dt: {self.integrator.dt} s is not a whole number of ns')
+
+    @property
+    def dt_ns(self) -> int:
+        """Tick length, ns."""
+        return int(round(self.integrator.dt * NS_PER_S))
+
+
+@dataclass(frozen=True)
+class HeadSignals:
+    """Head kinematics relative to the trunk, all in the trunk frame.
+
+    Attributes:
+        position: link-2 CoM (the head CoM; the upper rod is massless in the default body)
+            from joint 1, m.
+        orientation: head (link 2) orientation relative to the trunk, quaternion [x, y, z, w].
+        velocity: CoM velocity relative to the trunk, m/s.
+        angular_velocity: head angular velocity relative to the trunk, rad/s.
+    """
+
+    position: np.ndarray
+    orientation: np.ndarray
+    velocity: np.ndarray
+    angular_velocity: np.ndarray
+
+
+@dataclass(frozen=True)
+class MarkerShape:
+    """One visual primitive in the trunk frame.
+
+    Attributes:
+        name: 'link1', 'link2' (cylinders along their rods) or 'head' (spheroid).
+        kind: 'cylinder' or 'sphere'.
+        position: centre, m.
+        orientation: quaternion [x, y, z, w] (cylinder axis = local z).
+        scale: full extents along local x, y, z, m (diameters and length).
+    """
+
+    name: str
+    kind: str
+    position: np.ndarray
+    orientation: np.ndarray
+    scale: np.ndarray
+
+
+class _Buffered:
+    """A CasADi function evaluated through ``Function.buffer()`` into preallocated arrays."""
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+        self.args = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
+        self.res = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
+        self._buf, self._eval = function.buffer()
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *args: np.ndarray) -> List[np.ndarray]:
+        for dst, src in zip(self.args, args):
+            dst[:] = src
+        self._eval()
+        return self.res
+
+
+def quaternion_to_matrix(quat: Sequence[float]) -> np.ndarray:
+    """Rotation matrix of a unit quaternion [x, y, z, w]."""
+    x, y, z, w = (float(c) for c in quat)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def quaternion_z_to(direction: np.ndarray) -> np.ndarray:
+    """Quaternion [x, y, z, w] of the shortest rotation taking +z to ``direction``."""
+    norm = float(np.linalg.norm(direction))
+    if norm == 0.0:
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    u = direction / norm
+    w = 1.0 + u[2]
+    if w < 1e-12:  # antiparallel: half turn about x
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    quat = np.array([-u[1], u[0], 0.0, w])
+    return quat / np.linalg.norm(quat)
+
+
+def reorder_joints(names: Sequence[str], values: Sequence[float]) -> np.ndarray:
+    """Values in JOINT_NAMES order from a (names, values) pair, e.g. a JointState's effort.
+
+    Raises:
+        ValueError: the names are not a permutation of JOINT_NAMES, or the lengths differ.
+    """
+    names = list(names)
+    if len(values) != len(names):
+        raise ValueError(f'{len(names)} names but {len(values)} values')
+    if names == list(JOINT_NAMES):
+        return np.asarray(values, dtype=float)
+    if sorted(names) != sorted(JOINT_NAMES):
+        raise ValueError(f'expected joints {list(JOINT_NAMES)}, got {names}')
+    return np.asarray([values[names.index(n)] for n in JOINT_NAMES], dtype=float)
+
+
+class PlantLoop:
+    """The plant's tick loop: x_k, k, held inputs, counters; see the module docstring.
+
+    Args:
+        body: the body model (its ``limits`` stop the run).
+        settings: see :class:`PlantSettings`.
+        x0: initial state (24); default zeros (upright, trunk at the world origin at rest).
+        dynamics: an existing :class:`Dynamics` of ``body`` (built if omitted).
+
+    Raises:
+        ValueError: x0 has the wrong size, is non-finite or violates the limits.
+    """
+
+    def __init__(self, body: BodyModel, settings: PlantSettings = PlantSettings(),
+                 x0: Optional[np.ndarray] = None, dynamics: Optional[Dynamics] = None) -> None:
+        self.body = body
+        self.settings = settings
+        self.dynamics = dynamics if dynamics is not None else Dynamics(body)
+        step = rk4(self.dynamics.ode_plant, settings.integrator.dt, settings.integrator.substeps,
+                   'plant_step')
+        functions = [step, self.dynamics.head, self.dynamics.points]
+        if settings.backend == 'compiled':
+            lib = compile_functions('headneck_plant_loop', functions)
+            functions = [load_compiled(lib, f.name()) for f in functions]
+        self._step, self._head, self._points = (_Buffered(f) for f in functions)
+        self._q_min = np.asarray(body.limits.q_min, dtype=float)
+        self._q_max = np.asarray(body.limits.q_max, dtype=float)
+        self._qd_max = np.asarray(body.limits.qd_max, dtype=float)
+        x = np.zeros(N_STATE) if x0 is None else np.array(x0, dtype=float).ravel()
+        if x.shape != (N_STATE,):
+            raise ValueError(f'x0: expected {N_STATE} values, got {x.size}')
+        self._check(x, -1)
+        self._x = x
+        self._k = 0
+        self._tau_held: Optional[Tuple[int, np.ndarray]] = None
+        self._d_held: Optional[Tuple[int, np.ndarray]] = None
+        self._tau_applied = np.zeros(N_Q)
+        self._d_applied = np.zeros(N_PERTURBATION)
+        self.rejections: Dict[str, Dict[str, int]] = {
+            kind: {r: 0 for r in REJECT_REASONS} for kind in INPUT_KINDS}
+        """Rejected inputs by kind and reason."""
+        self.deadline_misses = 0
+        """Advances without u_k (the last accepted command was applied instead)."""
+        self.perturbation_misses = 0
+        """Advances whose perturbation was missing or older than allowed (see advance)."""
+        self.failure: Optional[PlantLimitError] = None
+        """Set when a step left the limits; the loop no longer advances."""
+
+    # -- state ---------------------------------------------------------------------------------
+
+    @property
+    def k(self) -> int:
+        """Index of the current tick (x_k is the current state)."""
+        return self._k
+
+    @property
+    def x(self) -> np.ndarray:
+        """Current state x_k (24), a copy."""
+        return self._x.copy()
+
+    def stamp_ns(self, k: Optional[int] = None) -> int:
+        """t_k in ns (default: the current tick)."""
+        return self.settings.t0_ns + (self._k if k is None else k) * self.settings.dt_ns
+
+    @property
+    def time(self) -> float:
+        """Elapsed time k * dt since tick 0, s."""
+        return self._k * self.settings.integrator.dt
+
+    @property
+    def applied_torque(self) -> np.ndarray:
+        """Torque held over the tick that just ended [t_{k-1}, t_k), N m (zeros at k = 0)."""
+        return self._tau_applied.copy()
+
+    @property
+    def applied_perturbation(self) -> np.ndarray:
+        """Perturbation held over the tick that just ended (zeros at k = 0)."""
+        return self._d_applied.copy()
+
+    # -- inputs --------------------------------------------------------------------------------
+
+    def reject(self, kind: str, reason: str) -> str:
+        """Count a rejection found by the caller (e.g. a malformed message); returns reason."""
+        self.rejections[kind][reason] += 1
+        return reason
+
+    def _validate_stamp(self, kind: str, stamp_ns: int,
+                        held: Optional[Tuple[int, np.ndarray]]) -> Optional[str]:
+        tick = self.stamp_ns()
+        if held is not None and stamp_ns < held[0]:
+            return 'out_of_order'
+        realtime_d = kind == PERTURBATION and not self.settings.lockstep
+        oldest = tick - (int(round(self.settings.perturbation_max_age * NS_PER_S))
+                         if realtime_d else 0)
+        if stamp_ns < oldest:
+            return 'stale'
+        if stamp_ns > tick and not realtime_d:
+            return 'future'
+        return None
+
+    def offer_command(self, stamp_ns: int, tau: Sequence[float]) -> Optional[str]:
+        """Validate and store joint torques (N m, JOINT_NAMES order) stamped ``stamp_ns``.
+
+        Returns None if accepted, else the rejection reason (also counted).
+        """
+        arr = np.asarray(tau, dtype=float).ravel()
+        if arr.shape != (N_Q,):
+            return self.reject(COMMAND, 'malformed')
+        if not np.all(np.isfinite(arr)):
+            return self.reject(COMMAND, 'non_finite')
+        if np.any(np.abs(arr) > self.settings.max_torque):
+            return self.reject(COMMAND, 'out_of_range')
+        reason = self._validate_stamp(COMMAND, int(stamp_ns), self._tau_held)
+        if reason is not None:
+            return self.reject(COMMAND, reason)
+        self._tau_held = (int(stamp_ns), arr.copy())
+        return None
+
+    def offer_perturbation(self, stamp_ns: int, d: Sequence[float]) -> Optional[str]:
+        """Validate and store a trunk perturbation [a (m/s^2), alpha (rad/s^2)], world frame.
+
+        Returns None if accepted, else the rejection reason (also counted).
+        """
+        arr = np.asarray(d, dtype=float).ravel()
+        if arr.shape != (N_PERTURBATION,):
+            return self.reject(PERTURBATION, 'malformed')
+        if not np.all(np.isfinite(arr)):
+            return self.reject(PERTURBATION, 'non_finite')
+        if (np.linalg.norm(arr[0:3]) > self.settings.max_linear_accel
+                or np.linalg.norm(arr[3:6]) > self.settings.max_angular_accel):
+            return self.reject(PERTURBATION, 'out_of_range')
+        reason = self._validate_stamp(PERTURBATION, int(stamp_ns), self._d_held)
+        if reason is not None:
+            return self.reject(PERTURBATION, reason)
+        self._d_held = (int(stamp_ns), arr.copy())
+        return None
+
+    def _needs_perturbation(self) -> bool:
+        return self.settings.lockstep and self.settings.require_perturbation
+
+    def ready(self, k: Optional[int] = None) -> bool:
+        """Lockstep: u_k (and d_k if required) with stamp t_k are held and the loop runs."""
+        if self.failure is not None:
+            return False
+        tick = self.stamp_ns(k)
+        if self._tau_held is None or self._tau_held[0] != tick:
+            return False
+        if self._needs_perturbation():
+            return self._d_held is not None and self._d_held[0] == tick
+        return True
+
+    # -- tick ----------------------------------------------------------------------------------
+
+    def advance(self) -> np.ndarray:
+        """Integrate x_k -> x_{k+1} with the held inputs, check limits, k += 1; return x_{k+1}.
+
+        Torque: u_k if held (stamp t_k); else the last accepted command (zeros before the first)
+        and ``deadline_misses`` += 1. Perturbation: lockstep with ``require_perturbation``:
+        d_k, else the latest (``perturbation_misses`` += 1); otherwise the latest accepted
+        (zeros before the first; in real time a miss is counted if it is older than
+        ``perturbation_max_age`` or absent).
+
+        Raises:
+            PlantLimitError: the new state leaves the limits or is non-finite (the loop keeps
+                x_k and refuses to advance again).
+        """
+        if self.failure is not None:
+            raise self.failure
+        tick = self.stamp_ns()
+        if self._tau_held is not None and self._tau_held[0] == tick:
+            tau = self._tau_held[1]
+        else:
+            self.deadline_misses += 1
+            tau = self._tau_held[1] if self._tau_held is not None else np.zeros(N_Q)
+        d = self._d_held[1] if self._d_held is not None else np.zeros(N_PERTURBATION)
+        if self._needs_perturbation():
+            if self._d_held is None or self._d_held[0] != tick:
+                self.perturbation_misses += 1
+        elif not self.settings.lockstep and self.settings.require_perturbation:
+            max_age = int(round(self.settings.perturbation_max_age * NS_PER_S))
+            if self._d_held is None or self._d_held[0] < tick - max_age:
+                self.perturbation_misses += 1
+        x_next = self._step(self._x, tau, d)[0].copy()
+        try:
+            self._check(x_next, self._k)
+        except PlantLimitError as exc:
+            self.failure = exc
+            raise
+        self._x = x_next
+        self._tau_applied = tau.copy()
+        self._d_applied = d.copy()
+        self._k += 1
+        return x_next.copy()
+
+    def _violation(self, x: np.ndarray) -> Optional[Tuple[str, str, float, float]]:
+        """First (name, quantity, value, limit) that x violates, or None."""
+        q, qd = x[STATE_Q], x[STATE_QD]
+        if (np.isfinite(x).all() and (q >= self._q_min).all() and (q <= self._q_max).all()
+                and (np.abs(qd) <= self._qd_max).all()):
+            return None  # the per-tick fast path; the search below runs once, at the stop
+        bad = np.flatnonzero(~np.isfinite(x))
+        if bad.size:
+            i = int(bad[0])
+            return _STATE_NAMES[i], 'state', float(x[i]), math.nan
+        for i, name in enumerate(JOINT_NAMES):
+            if q[i] < self._q_min[i]:
+                return name, 'position', float(q[i]), float(self._q_min[i])
+            if q[i] > self._q_max[i]:
+                return name, 'position', float(q[i]), float(self._q_max[i])
+            if abs(qd[i]) > self._qd_max[i]:
+                return name, 'velocity', float(qd[i]), math.copysign(self._qd_max[i], qd[i])
+        return None
+
+    def _check(self, x: np.ndarray, k: int) -> None:
+        """Raise PlantLimitError (k >= 0) or ValueError (x0, k < 0) if x violates a limit."""
+        found = self._violation(x)
+        if found is None:
+            return
+        if k < 0:
+            name, quantity, value, limit = found
+            if quantity == 'state':
+                raise ValueError(f'x0: {name} is non-finite ({value})')
+            raise ValueError(f'x0: joint {name} {quantity} {value:.6g} beyond its limit '
+                             f'{limit:.6g}')
+        raise PlantLimitError(*found, k, x)
+
+    # -- outputs -------------------------------------------------------------------------------
+
+    def joint_state(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q rad, qd rad/s, effort N m) at t_k; effort = torque held over [t_{k-1}, t_k)."""
+        return self._x[STATE_Q].copy(), self._x[STATE_QD].copy(), self._tau_applied.copy()
+
+    def head(self) -> HeadSignals:
+        """Head pose and twist relative to the trunk at t_k (from Dynamics.head)."""
+        out = self._head(self._x)
+        names = self.dynamics.head.name_out()
+        res = dict(zip(names, out))
+        return HeadSignals(res['pos'].copy(), res['quat'].copy(), res['vel'].copy(),
+                           res['omega_rel'].copy())
+
+    def markers(self) -> List[MarkerShape]:
+        """Rods (cylinders) and head spheroid in the trunk frame at t_k."""
+        joint2 = self._points(self._x[STATE_Q])[0].copy()
+        quat2 = self._head(self._x)[self.dynamics.head.name_out().index('quat')].copy()
+        rot2 = quaternion_to_matrix(quat2)
+        link1, rod2, head = self.body.link1, self.body.rod2, self.body.head
+        rod2_axis = rot2[:, 2]
+        return [
+            MarkerShape('link1', 'cylinder', 0.5 * joint2, quaternion_z_to(joint2),
+                        np.array([2 * link1.radius, 2 * link1.radius, link1.length])),
+            MarkerShape('link2', 'cylinder', joint2 + 0.5 * rod2.length * rod2_axis,
+                        quaternion_z_to(rod2_axis),
+                        np.array([2 * rod2.radius, 2 * rod2.radius, rod2.length])),
+            MarkerShape('head', 'sphere', joint2 + rot2 @ np.asarray(head.com, dtype=float),
+                        quat2, 2.0 * np.asarray(head.semi_axes, dtype=float)),
+        ]
+
+
+@dataclass
+class TickStats:
+    """Wall-clock period statistics of the tick (real-time jitter), ROS-free.
+
+    ``record(now_ns)`` at each tick (a monotonic clock); ``summary(now_ns)`` returns the
+    statistics of the window since the previous summary and starts a new window.
+
+    Attributes:
+        dt: nominal tick period, s.
+        window: most periods kept per window (our choice: 10 s at 200 Hz).
+    """
+
+    dt: float
+    window: int = 2000
+    _periods: Deque[float] = field(default_factory=deque)
+    _last_ns: Optional[int] = None
+    _window_start_ns: Optional[int] = None
+    _window_ticks: int = 0
+    max_jitter: float = 0.0
+    """Largest |period - dt| since start, s."""
+
+    def record(self, now_ns: int) -> None:
+        """Note a tick at monotonic time ``now_ns``."""
+        if self._window_start_ns is None:
+            self._window_start_ns = now_ns  # the first tick opens the first window
+        else:
+            self._window_ticks += 1
+        if self._last_ns is not None:
+            period = (now_ns - self._last_ns) / NS_PER_S
+            self._periods.append(period)
+            if len(self._periods) > self.window:
+                self._periods.popleft()
+            self.max_jitter = max(self.max_jitter, abs(period - self.dt))
+        self._last_ns = now_ns
+
+    def summary(self, now_ns: int) -> Dict[str, float]:
+        """Window statistics (s, Hz): tick_rate, period_p50, jitter_p50/p99/max, max_jitter.
+
+        tick_rate = ticks in the window / window length; jitter = |period - dt|; max_jitter is
+        the largest jitter since start.
+        """
+        out = {'tick_rate': 0.0, 'period_p50': math.nan, 'jitter_p50': math.nan,
+               'jitter_p99': math.nan, 'jitter_max': math.nan, 'max_jitter': self.max_jitter}
+        if self._window_start_ns is not None and now_ns > self._window_start_ns:
+            out['tick_rate'] = self._window_ticks / ((now_ns - self._window_start_ns) / NS_PER_S)
+        if self._periods:
+            periods = np.fromiter(self._periods, dtype=float)
+            jitter = np.abs(periods - self.dt)
+            out.update(period_p50=float(np.median(periods)),
+                       jitter_p50=float(np.median(jitter)),
+                       jitter_p99=float(np.percentile(jitter, 99)),
+                       jitter_max=float(np.max(jitter)))
+        self._periods.clear()
+        self._window_start_ns = now_ns
+        self._window_ticks = 0
+        return out

@@ -1,0 +1,396 @@
+"""Tests of the ROS-free plant loop (headneck_plant.plant); no rclpy."""
+
+from dataclasses import replace
+import math
+
+import numpy as np
+import pytest
+
+from headneck_plant.conventions import JOINT_NAMES, N_STATE
+from headneck_plant.dynamics import Dynamics
+from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
+from headneck_plant.model import default_body_path, Limits, load_body
+from headneck_plant.plant import (
+    COMMAND, INPUT_KINDS, PERTURBATION, PlantLimitError, PlantLoop, PlantSettings,
+    quaternion_to_matrix, REJECT_REASONS, reorder_joints, TickStats)
+
+DT_NS = 5_000_000
+PD_K = np.array([30.0, 30.0, 3.0, 20.0, 20.0, 2.0])
+PD_D = np.array([2.0, 2.0, 0.1, 1.0, 1.0, 0.1])
+
+
+@pytest.fixture(scope='module')
+def body():
+    return load_body(default_body_path())
+
+
+@pytest.fixture(scope='module')
+def dyn(body):
+    return Dynamics(body)
+
+
+def lockstep(body, dyn, **kw):
+    return PlantLoop(body, PlantSettings(**kw), dynamics=dyn)
+
+
+def realtime(body, dyn, **kw):
+    return PlantLoop(body, PlantSettings(lockstep=False, **kw), dynamics=dyn)
+
+
+def x0_tilted():
+    x = np.zeros(N_STATE)
+    x[0], x[3], x[1] = 0.05, -0.03, 0.01
+    return x
+
+
+def pd_torque(x):
+    """A PD law that keeps the open-loop-unstable pendulum bounded (test gains, our choice;
+    small yaw gains because the yaw inertia is small and the law is held over 5 ms)."""
+    return -PD_K * x[0:6] - PD_D * x[6:12]
+
+
+def perturbation(k):
+    return np.array([0.8 * math.sin(0.05 * k), 0.3 * math.cos(0.07 * k), 0.1,
+                     0.2 * math.sin(0.03 * k), -0.1 * math.cos(0.04 * k),
+                     0.3 * math.sin(0.02 * k)])
+
+
+def only(counts, kind, reason):
+    """All counters zero except rejections[kind][reason] (returned)."""
+    for kk in INPUT_KINDS:
+        for r in REJECT_REASONS:
+            if (kk, r) != (kind, reason):
+                assert counts[kk][r] == 0, (kk, r)
+    return counts[kind][reason]
+
+
+# -- validation ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize('tau, reason', [
+    ([0.0] * 5, 'malformed'),
+    ([0.0] * 7, 'malformed'),
+    ([0.0, math.nan, 0, 0, 0, 0], 'non_finite'),
+    ([0.0, 0, 0, 0, 0, -math.inf], 'non_finite'),
+    ([0.0, 0, 100.001, 0, 0, 0], 'out_of_range'),
+    ([0.0, 0, 0, -150.0, 0, 0], 'out_of_range'),
+])
+def test_command_rejected_by_value(body, dyn, tau, reason):
+    loop = lockstep(body, dyn)
+    assert loop.offer_command(0, tau) == reason
+    assert only(loop.rejections, COMMAND, reason) == 1
+    assert not loop.ready()
+
+
+def test_command_at_the_torque_limit_is_accepted(body, dyn):
+    loop = lockstep(body, dyn, max_torque=20.0)
+    assert loop.offer_command(0, [20.0, -20.0, 0, 0, 0, 0]) is None
+    assert loop.offer_command(0, [20.0 + 1e-9, 0, 0, 0, 0, 0]) == 'out_of_range'
+
+
+@pytest.mark.parametrize('d, reason', [
+    ([0.0] * 3, 'malformed'),
+    ([math.nan, 0, 0, 0, 0, 0], 'non_finite'),
+    ([0, 0, 0, 0, math.inf, 0], 'non_finite'),
+    ([40.0, 40.0, 0, 0, 0, 0], 'out_of_range'),      # |a| = 56.6 > 50 though each < 50
+    ([0, 0, 0, 0, 0, -100.5], 'out_of_range'),       # |alpha| > 100
+])
+def test_perturbation_rejected_by_value(body, dyn, d, reason):
+    loop = lockstep(body, dyn)
+    assert loop.offer_perturbation(0, d) == reason
+    assert only(loop.rejections, PERTURBATION, reason) == 1
+
+
+def advance_to(loop, k, tau=np.zeros(6), with_d=True):
+    while loop.k < k:
+        t = loop.stamp_ns()
+        assert loop.offer_command(t, tau) is None
+        if with_d:
+            assert loop.offer_perturbation(t, np.zeros(6)) is None
+        loop.advance()
+
+
+def test_stale_out_of_order_future_commands(body, dyn):
+    loop = lockstep(body, dyn)
+    advance_to(loop, 3)                                   # last accepted stamp: t_2
+    assert loop.offer_command(2 * DT_NS, np.zeros(6)) == 'stale'        # == last, < t_3
+    assert loop.offer_command(1 * DT_NS, np.zeros(6)) == 'out_of_order'  # < last accepted
+    assert loop.offer_command(4 * DT_NS, np.zeros(6)) == 'future'
+    counts = loop.rejections[COMMAND]
+    assert (counts['stale'], counts['out_of_order'], counts['future']) == (1, 1, 1)
+    assert not loop.ready()
+    assert loop.offer_command(3 * DT_NS, np.ones(6)) is None
+    assert loop.offer_command(3 * DT_NS, 2 * np.ones(6)) is None        # same stamp replaces
+    assert loop.offer_command(2 * DT_NS, np.zeros(6)) == 'out_of_order'
+    assert loop.offer_perturbation(3 * DT_NS, np.zeros(6)) is None
+    assert loop.ready() and loop.ready(3) and not loop.ready(4)
+    loop.advance()
+    np.testing.assert_array_equal(loop.applied_torque, 2 * np.ones(6))
+    assert loop.deadline_misses == 0
+
+
+def test_stale_out_of_order_future_perturbations_lockstep(body, dyn):
+    loop = lockstep(body, dyn)
+    advance_to(loop, 3)
+    assert loop.offer_perturbation(2 * DT_NS, np.zeros(6)) == 'stale'
+    assert loop.offer_perturbation(DT_NS, np.zeros(6)) == 'out_of_order'
+    assert loop.offer_perturbation(4 * DT_NS, np.zeros(6)) == 'future'
+    counts = loop.rejections[PERTURBATION]
+    assert (counts['stale'], counts['out_of_order'], counts['future']) == (1, 1, 1)
+    assert sum(loop.rejections[COMMAND].values()) == 0
+
+
+def test_realtime_perturbation_age_window(body, dyn):
+    """Real time: the player's own timer may be ahead (accepted) or up to max_age behind."""
+    loop = realtime(body, dyn, t0_ns=10 * DT_NS, perturbation_max_age=0.02)  # 4 ticks
+    advance_to(loop, 5)                                   # t_k = 15 dt
+    assert loop.offer_perturbation(16 * DT_NS, np.zeros(6)) is None      # future ok
+    assert loop.offer_perturbation(15 * DT_NS, np.zeros(6)) == 'out_of_order'
+    loop2 = realtime(body, dyn, t0_ns=10 * DT_NS, perturbation_max_age=0.02)
+    advance_to(loop2, 5, with_d=False)
+    assert loop2.offer_perturbation(11 * DT_NS - 1, np.zeros(6)) == 'stale'  # older than 4 dt
+    assert loop2.offer_perturbation(11 * DT_NS, np.zeros(6)) is None
+    assert loop2.offer_command(16 * DT_NS, np.zeros(6)) == 'future'     # commands stay strict
+
+
+def test_rejected_input_is_never_integrated(body, dyn):
+    loop = lockstep(body, dyn)
+    assert loop.offer_command(0, np.full(6, 1.0)) is None
+    assert loop.offer_command(0, [math.nan] * 6) == 'non_finite'
+    assert loop.offer_command(0, np.full(6, 500.0)) == 'out_of_range'
+    assert loop.offer_perturbation(0, np.zeros(6)) is None
+    assert loop.offer_perturbation(0, [1e3, 0, 0, 0, 0, 0]) == 'out_of_range'
+    x1 = loop.advance()
+    ref = PlantIntegrator(dyn, IntegratorSettings()).step(np.zeros(N_STATE), np.ones(6),
+                                                          np.zeros(6))
+    np.testing.assert_array_equal(x1, ref)
+
+
+def test_settings_and_x0_errors_name_the_field(body, dyn):
+    with pytest.raises(ValueError, match='max_torque'):
+        PlantSettings(max_torque=-1.0)
+    with pytest.raises(ValueError, match='backend'):
+        PlantSettings(backend='fortran')
+    with pytest.raises(ValueError, match='dt'):
+        PlantSettings(integrator=IntegratorSettings(dt=1e-10 / 3))
+    x = np.zeros(N_STATE)
+    x[4] = 1.0                                            # upper_roll limit 0.9
+    with pytest.raises(ValueError, match='upper_roll'):
+        PlantLoop(body, PlantSettings(), x0=x, dynamics=dyn)
+    x[4] = math.nan
+    with pytest.raises(ValueError, match='non-finite'):
+        PlantLoop(body, PlantSettings(), x0=x, dynamics=dyn)
+    with pytest.raises(ValueError, match='x0: expected 24'):
+        PlantLoop(body, PlantSettings(), x0=np.zeros(12), dynamics=dyn)
+
+
+def test_reorder_joints():
+    names = list(reversed(JOINT_NAMES))
+    np.testing.assert_array_equal(reorder_joints(names, [6, 5, 4, 3, 2, 1]), [1, 2, 3, 4, 5, 6])
+    with pytest.raises(ValueError, match='expected joints'):
+        reorder_joints(['a'] * 6, [0] * 6)
+    with pytest.raises(ValueError, match='values'):
+        reorder_joints(JOINT_NAMES, [0] * 5)
+
+
+# -- lockstep readiness and deadline misses ---------------------------------------------------
+
+
+def test_ready_needs_both_inputs_unless_perturbation_not_required(body, dyn):
+    loop = lockstep(body, dyn)
+    assert not loop.ready()
+    loop.offer_command(0, np.zeros(6))
+    assert not loop.ready()
+    loop.offer_perturbation(0, np.zeros(6))
+    assert loop.ready()
+    loop2 = lockstep(body, dyn, require_perturbation=False)
+    loop2.offer_command(0, np.zeros(6))
+    assert loop2.ready()
+    loop2.advance()
+    assert (loop2.deadline_misses, loop2.perturbation_misses) == (0, 0)
+
+
+def test_realtime_deadline_misses_hold_the_last_command(body, dyn):
+    loop = realtime(body, dyn, require_perturbation=False)
+    for _ in range(4):                                    # no command ever: zeros, all missed
+        loop.advance()
+        np.testing.assert_array_equal(loop.applied_torque, np.zeros(6))
+    assert loop.deadline_misses == 4
+    tau = np.array([0.5, -0.2, 0.1, 0.3, 0.0, -0.1])
+    assert loop.offer_command(loop.stamp_ns(), tau) is None
+    loop.advance()                                        # on time
+    assert loop.deadline_misses == 4
+    x_before = loop.x
+    loop.advance()                                        # u_5 missing: u_4 held, a miss
+    assert loop.deadline_misses == 5
+    np.testing.assert_array_equal(loop.applied_torque, tau)
+    ref = PlantIntegrator(dyn, IntegratorSettings()).step(x_before, tau, np.zeros(6))
+    np.testing.assert_array_equal(loop.x, ref)
+    assert loop.perturbation_misses == 0
+
+
+def test_realtime_perturbation_misses_when_required(body, dyn):
+    loop = realtime(body, dyn, perturbation_max_age=0.01)     # 2 ticks
+    loop.advance()                                            # none yet
+    loop.offer_perturbation(loop.stamp_ns(), np.ones(6))
+    loop.advance()
+    loop.advance()
+    assert loop.perturbation_misses == 1
+    loop.advance()                                            # d from t_1, now t_3: 2 dt old
+    assert loop.perturbation_misses == 1
+    loop.advance()                                            # 3 dt old: a miss, still held
+    assert loop.perturbation_misses == 2
+    np.testing.assert_array_equal(loop.applied_perturbation, np.ones(6))
+
+
+def test_lockstep_advance_without_inputs_counts_misses(body, dyn):
+    loop = lockstep(body, dyn)
+    loop.advance()
+    assert (loop.deadline_misses, loop.perturbation_misses) == (1, 1)
+
+
+# -- limits ------------------------------------------------------------------------------------
+
+
+def test_limit_stop_names_joint_value_and_limit(body, dyn):
+    loop = lockstep(body, dyn)
+    tau = np.array([0.0, 0.0, 0.0, 20.0, 0.0, 0.0])      # upper pitch pushed forward
+    ref = PlantIntegrator(dyn, IntegratorSettings())
+    x = np.zeros(N_STATE)
+    with pytest.raises(PlantLimitError) as info:
+        for _ in range(1000):
+            t = loop.stamp_ns()
+            loop.offer_command(t, tau)
+            loop.offer_perturbation(t, np.zeros(6))
+            x_prev = loop.x
+            np.testing.assert_array_equal(x_prev, x)
+            loop.advance()
+            x = ref.step(x, tau, np.zeros(6))
+    err = info.value
+    x_next = ref.step(x_prev, tau, np.zeros(6))
+    q_max, qd_max = body.limits.q_max, body.limits.qd_max
+    violated = [(n, 'position', x_next[i], q_max[i]) for i, n in enumerate(JOINT_NAMES)
+                if abs(x_next[i]) > q_max[i]]
+    violated += [(n, 'velocity', x_next[6 + i], qd_max[i]) for i, n in enumerate(JOINT_NAMES)
+                 if abs(x_next[6 + i]) > qd_max[i]]
+    assert len(violated) >= 1
+    name, quantity, value, limit = violated[0]
+    assert (err.name, err.quantity, err.value, abs(err.limit)) == (name, quantity, value, limit)
+    assert name in str(err) and f'{limit:.6g}' in str(err)
+    assert err.k == loop.k
+    np.testing.assert_array_equal(loop.x, x_prev)         # state kept at x_k
+    assert loop.failure is err and not loop.ready()
+    with pytest.raises(PlantLimitError):
+        loop.advance()
+
+
+def test_velocity_limit(body, dyn):
+    slow = replace(body, limits=Limits(body.limits.q_min, body.limits.q_max, (0.5,) * 6))
+    loop = PlantLoop(slow, PlantSettings(require_perturbation=False), dynamics=dyn)
+    with pytest.raises(PlantLimitError) as info:
+        for _ in range(200):
+            loop.offer_command(loop.stamp_ns(), [0, 0, 5.0, 0, 0, 0])
+            loop.advance()
+    assert info.value.quantity == 'velocity'
+    assert 'velocity' in str(info.value) and '0.5' in str(info.value)
+
+
+def test_non_finite_state_stops(body, dyn):
+    loop = lockstep(body, dyn, max_torque=1e308, require_perturbation=False)
+    loop.offer_command(0, [1e300, 0, 0, 0, 0, 0])          # accepted (finite), overflows
+    with pytest.raises(PlantLimitError) as info:
+        loop.advance()
+    assert info.value.quantity == 'state' and 'non-finite' in str(info.value)
+    assert loop.k == 0
+
+
+# -- equivalence with PlantIntegrator.step (ZOH) -------------------------------------------------
+
+
+@pytest.mark.parametrize('backend, atol', [
+    ('casadi', 0.0),      # the same SX function on the same VM: bit-identical
+    ('compiled', 1e-12),  # C from the same graph: -O3 differs by ~1e-16 per tick; in closed
+                          # loop (stable) it stays ~1e-16 (measured 3e-16 over 400 ticks)
+])
+def test_zoh_equivalence_with_plant_integrator(body, dyn, backend, atol):
+    """Closed loop (PD on each run's own state) vs the offline PlantIntegrator loop.
+
+    Open loop the inverted pendulum amplifies round-off ~8x per 25 ticks, so a replay of
+    recorded torques would only test the instability; the closed loop tests the plant.
+    """
+    settings = PlantSettings(integrator=IntegratorSettings(0.005, 2), backend=backend)
+    loop = PlantLoop(body, settings, x0=x0_tilted(), dynamics=dyn)
+    ref = PlantIntegrator(dyn, settings.integrator)
+    x = x0_tilted()
+    for k in range(200):
+        tau, d = pd_torque(loop.x), perturbation(k)
+        assert loop.offer_command(loop.stamp_ns(), tau) is None
+        assert loop.offer_perturbation(loop.stamp_ns(), d) is None
+        assert loop.ready()
+        loop.advance()
+        x = ref.step(x, pd_torque(x), d)
+        np.testing.assert_allclose(loop.x, x, rtol=0, atol=atol)
+        q, qd, effort = loop.joint_state()
+        np.testing.assert_array_equal(effort, tau)        # the torque of the tick just ended
+    assert loop.k == 200 and loop.stamp_ns() == 200 * DT_NS
+    assert abs(loop.time - 1.0) < 1e-12
+    assert np.max(np.abs(x[12:15])) > 1e-3                # the trunk really moved
+    assert np.max(np.abs(x[0:6] - x0_tilted()[0:6])) > 1e-2   # and so did the joints
+    assert loop.deadline_misses == 0 and loop.perturbation_misses == 0
+
+
+# -- outputs -----------------------------------------------------------------------------------
+
+
+def test_outputs_match_dynamics(body, dyn):
+    loop = PlantLoop(body, PlantSettings(), x0=x0_tilted(), dynamics=dyn)
+    q, qd, effort = loop.joint_state()
+    np.testing.assert_array_equal(effort, np.zeros(6))    # k = 0: zeros by contract
+    np.testing.assert_array_equal(q, x0_tilted()[0:6])
+    for k in range(5):
+        loop.offer_command(loop.stamp_ns(), pd_torque(loop.x))
+        loop.offer_perturbation(loop.stamp_ns(), perturbation(k))
+        loop.advance()
+    kin = dyn.head_kinematics(loop.x)
+    head = loop.head()
+    np.testing.assert_allclose(head.position, kin['pos'], atol=1e-15)
+    np.testing.assert_allclose(head.orientation, kin['quat'], atol=1e-15)
+    np.testing.assert_allclose(head.velocity, kin['vel'], atol=1e-15)
+    np.testing.assert_allclose(head.angular_velocity, kin['omega_rel'], atol=1e-15)
+    link1, link2, sphere = loop.markers()
+    joint2 = np.asarray(dyn.points(loop.x[0:6])[0]).ravel()
+    # cylinder 1: centred on the rod, local z along joint 1 -> joint 2, length L1
+    np.testing.assert_allclose(link1.position, 0.5 * joint2, atol=1e-15)
+    np.testing.assert_allclose(quaternion_to_matrix(link1.orientation)[:, 2],
+                               joint2 / np.linalg.norm(joint2), atol=1e-12)
+    assert link1.scale[2] == pytest.approx(np.linalg.norm(joint2), abs=1e-12)
+    rot2 = quaternion_to_matrix(kin['quat'])
+    np.testing.assert_allclose(quaternion_to_matrix(link2.orientation)[:, 2], rot2[:, 2],
+                               atol=1e-12)
+    # the head sphere sits at the head CoM (= link-2 CoM: the default upper rod is massless)
+    assert body.rod2.mass == 0.0
+    np.testing.assert_allclose(sphere.position, kin['pos'], atol=1e-12)
+    np.testing.assert_array_equal(sphere.scale, 2 * np.asarray(body.head.semi_axes))
+    assert (link1.kind, link2.kind, sphere.kind) == ('cylinder', 'cylinder', 'sphere')
+
+
+def test_tick_stats():
+    stats = TickStats(dt=0.005)
+    t = 1_000_000_000
+    periods_ms = [5.0] * 98 + [7.0, 3.5]
+    stats.record(t)
+    for p in periods_ms:
+        t += int(p * 1e6)
+        stats.record(t)
+    out = stats.summary(t)
+    assert out['tick_rate'] == pytest.approx(100 / 0.5005, rel=1e-12)  # 100 periods, 0.5005 s
+    assert out['period_p50'] == pytest.approx(0.005, abs=1e-12)
+    assert out['jitter_max'] == pytest.approx(0.002, abs=1e-12)
+    assert out['jitter_p50'] == pytest.approx(0.0, abs=1e-12)
+    assert out['jitter_p99'] > 0.0015
+    assert out['max_jitter'] == pytest.approx(0.002, abs=1e-12)
+    t += 5_000_000
+    stats.record(t)
+    out2 = stats.summary(t)                               # new window: only the last period
+    assert out2['jitter_max'] == pytest.approx(0.0, abs=1e-12)
+    assert out2['max_jitter'] == pytest.approx(0.002, abs=1e-12)
