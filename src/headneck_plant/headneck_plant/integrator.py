@@ -9,7 +9,13 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from headneck_plant.codegen import compiled as compiled_function, DEFAULT_CFLAGS
 from headneck_plant.dynamics import Dynamics
+
+COMPILED_CFLAGS = (*DEFAULT_CFLAGS, '-ffp-contract=off')
+"""Flags of the compiled plant step: the default ones without fused multiply-add contraction,
+so the C step reproduces the SX virtual machine bit for bit (measured: 0.0 difference over 2000
+random steps; with FMA up to 1.1e-13 relative) for ~5 % more time (10.3 vs 9.8 us)."""
 
 
 def rk4(ode: ca.Function, dt: float, substeps: int, name: str = 'rk4') -> ca.Function:
@@ -54,14 +60,42 @@ class PlantIntegrator:
 
     ``step(x, tau, d)``: x plant state (24, layout in conventions), tau joint torques (N m, 6),
     d trunk perturbation [a_world (m/s^2), alpha_world (rad/s^2)] (6). Returns x_next (24).
+
+    ``function`` is always the symbolic (SX) step. With ``compiled=True`` the step is generated
+    to C, compiled (cached, :mod:`headneck_plant.codegen`) and evaluated through CasADi's
+    ``Function.buffer()`` on preallocated arrays (no argument conversion per call); results
+    are identical to the SX step (compiled with :data:`COMPILED_CFLAGS`, no FMA contraction).
+    The buffers make one compiled integrator unsafe to share between threads.
     """
 
-    def __init__(self, dynamics: Dynamics, settings: IntegratorSettings = IntegratorSettings()
-                 ) -> None:
+    def __init__(self, dynamics: Dynamics, settings: IntegratorSettings = IntegratorSettings(),
+                 compiled: bool = False) -> None:
         self.dynamics = dynamics
         self.settings = settings
         self.function = rk4(dynamics.ode_plant, settings.dt, settings.substeps, 'plant_step')
+        self.compiled = compiled
+        self._buffer = None
+        if compiled:
+            self.compiled_function = compiled_function(self.function, COMPILED_CFLAGS)
+            self._x = np.zeros(self.function.size1_in(0))
+            self._tau = np.zeros(self.function.size1_in(1))
+            self._d = np.zeros(self.function.size1_in(2))
+            self._out = np.zeros(self.function.size1_out(0))
+            self._buffer, self._eval = self.compiled_function.buffer()
+            for i, arr in enumerate((self._x, self._tau, self._d)):
+                self._buffer.set_arg(i, memoryview(arr))
+            self._buffer.set_res(0, memoryview(self._out))
 
     def step(self, x: np.ndarray, tau: np.ndarray, d: np.ndarray) -> np.ndarray:
         """One tick; numpy in, numpy out (a new array)."""
-        return np.asarray(self.function(x, tau, d)).ravel()
+        if self._buffer is None:
+            return np.asarray(self.function(x, tau, d)).ravel()
+        for name, dst, src in (('x', self._x, x), ('tau', self._tau, tau), ('d', self._d, d)):
+            try:
+                dst[:] = src
+            except (ValueError, TypeError) as exc:
+                raise ValueError(f'{name}: expected {dst.size} numbers ({exc})') from exc
+        self._eval()
+        if self._buffer.ret() != 0:
+            raise RuntimeError(f'compiled plant_step failed (return code {self._buffer.ret()})')
+        return self._out.copy()

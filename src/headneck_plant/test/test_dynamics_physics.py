@@ -249,3 +249,30 @@ def test_rk4_stable_on_stiffest_mode(rod_radius):
         assert amp > 1.0
         assert h > h_max
         assert growth > 10.0 * physical
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled plant step
+
+
+def test_compiled_step_identical_to_sx():
+    """PlantIntegrator(compiled=True) (C via Function.buffer()) against the SX step on random
+    states, torques and perturbations: the issue's bound is 1e-14 relative (measured 0.0, the
+    C step is compiled without FMA contraction)."""
+    body = _body()
+    dyn = Dynamics(body)
+    sx, c = PlantIntegrator(dyn), PlantIntegrator(dyn, compiled=True)
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for _ in range(200):
+        x = np.zeros(24)
+        x[0:6] = rng.uniform(-1.0, 1.0, 6) * np.array([1.2, 0.9, 1.4] * 2)
+        x[6:24] = rng.uniform(-2.0, 2.0, 18)
+        tau, d = rng.uniform(-20.0, 20.0, 6), rng.uniform(-5.0, 5.0, 6)
+        ref = sx.step(x, tau, d)
+        out = c.step(x, tau, d)
+        assert out is not c.step(x, tau, d)      # a new array each call
+        worst = max(worst, float(np.max(np.abs(out - ref) / np.maximum(np.abs(ref), 1.0))))
+    assert worst <= 1e-14
+    with pytest.raises(ValueError, match='tau: expected 6'):
+        c.step(np.zeros(24), np.zeros(5), np.zeros(6))
