@@ -1,0 +1,36 @@
+# Head-neck NMPC settings (headneck_mpc.ocp.MpcSettings; load with load_mpc_settings).
+# Vectors of 6 are in JOINT_NAMES order:
+#   [lower_pitch, lower_roll, lower_yaw, upper_pitch, upper_roll, upper_yaw]
+# Units SI (rad, rad/s, N m, s). Sources: the paper (../shared/seed/messiou-dipm-mpc-paper.txt,
+# section 2.2 and the fitted weights of section 3) and references.md; "ours" = our choice.
+# Infinite bounds are written .inf / -.inf.
+mpc:
+  body_file: body_50th_male.yaml   # the MPC's own body model (may differ from the plant's)
+  dt: 0.005                        # s, paper control step
+  horizon: 25                      # intervals, paper: 25 samples = 0.125 s
+  substeps: 1                      # RK4 steps per interval (ours: fastest mode 13.5 1/s)
+  # Stage LSQ weights (paper fit for the pitch DoF; roll/yaw ours = pitch of the same joint)
+  w_q: [7.4e+3, 7.4e+3, 7.4e+3, 9.5e+4, 9.5e+4, 9.5e+4]       # 1/rad^2
+  w_qd: [1.0e+4, 1.0e+4, 1.0e+4, 4.6e+3, 4.6e+3, 4.6e+3]      # s^2/rad^2
+  w_tau: [3.0e+2, 3.0e+2, 3.0e+2, 9.8e+1, 9.8e+1, 9.8e+1]     # 1/(N m)^2
+  w_head_pitch_world: 0.0          # 1/rad^2, optional head-in-space output, off (ours)
+  # Terminal LSQ weights (ours: equal to the stage state weights)
+  wn_q: [7.4e+3, 7.4e+3, 7.4e+3, 9.5e+4, 9.5e+4, 9.5e+4]
+  wn_qd: [1.0e+4, 1.0e+4, 1.0e+4, 4.6e+3, 4.6e+3, 4.6e+3]
+  wn_head_pitch_world: 0.0
+  # State bounds on x_1..x_N (paper bounds the pitch angles and rates by the experimental
+  # ranges, not published; ours: +-0.5 rad, +-5 rad/s, far beyond the responses, inside the
+  # plant's run-stopping limits; roll and yaw free)
+  q_min: [-0.5, -.inf, -.inf, -0.5, -.inf, -.inf]
+  q_max: [0.5, .inf, .inf, 0.5, .inf, .inf]
+  qd_min: [-5.0, -.inf, -.inf, -5.0, -.inf, -.inf]
+  qd_max: [5.0, .inf, .inf, 5.0, .inf, .inf]
+  tau_min: [-20.0, -20.0, -20.0, -20.0, -20.0, -20.0]   # N m, paper
+  tau_max: [20.0, 20.0, 20.0, 20.0, 20.0, 20.0]         # N m, paper
+  # Solver (ours)
+  qp_iter_max: 30                  # HPIPM iterations per QP
+  qp_tol: 1.0e-8                   # HPIPM residual tolerances (stat, eq, ineq, comp)
+  feedback_budget_ms: 4.0          # feedback longer than this -> fallback (of a 5 ms tick)
+  relax_ticks: 25                  # ticks without state bounds after a failed QP
+  converged_tol: 1.0e-9            # converged (SQP) mode: step inf-norm tolerance
+  converged_iter_max: 50

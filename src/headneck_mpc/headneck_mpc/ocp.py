@@ -1,0 +1,421 @@
+"""The paper's optimal control problem (section 2.2): settings, prediction model, LSQ, bounds.
+
+ROS-free. Units SI (rad, rad/s, N m, s); joint order ``JOINT_NAMES``; frames and signs as in
+:mod:`headneck_plant.conventions`.
+
+Prediction model: the plant's own joint model ``Dynamics(body).ode_joint(xj, tau, b)`` with
+xj = [q, qd] (12 states), tau (6 controls, N m) and b (9 base inputs,
+``Dynamics.base_input(x, d)``), discretized by ``headneck_plant.integrator.rk4`` over ``dt``
+with ``substeps`` RK4 steps. The base (trunk) translation and orientation states x[12:24] are
+left out of the OCP: they do not enter the joint dynamics except through b, and they are not
+controllable by the neck torques (../shared/docs/numerics-measured.md). Over the horizon the
+trunk orientation and angular velocity are held at the measured values and the perturbation d
+is held at the latest sample (or taken from an optional preview), so b_k is known at every
+stage.
+
+Cost (ACADO LSQ form, reference 0, diagonal weights):
+
+    0.5 * sum_{k<N} || y_k ||^2_W + 0.5 * || y_N ||^2_WN
+    y_k = [q_k (6), qd_k (6), tau_k (6), (head pitch in world)_k]   (stage, 19 entries)
+    y_N = [q_N (6), qd_N (6), (head pitch in world)_N]              (terminal, 13 entries)
+
+The head-in-space pitch output (pitch of the head in the world frame, rad) is off by default
+(weight 0). Constraints: state bounds on q and qd (per DoF; the paper bounds the two pitch
+angles and rates) on x_1..x_N only (x_0 is the measurement and may lie outside), and torque
+bounds on every u_k.
+
+The ACADO state vector of the paper has 16 entries (6 angles, a cart displacement and their
+rates, plus cart axes); ours has the 12 joint states: the cart/trunk states are inputs here.
+"""
+
+from dataclasses import dataclass, field, fields
+import math
+from pathlib import Path
+from typing import Any, List, Mapping, Tuple, Union
+
+import casadi as ca
+import numpy as np
+import yaml
+
+from headneck_plant.conventions import N_BASE_INPUT, N_JOINT_STATE, N_Q
+from headneck_plant.dynamics import angles_of, Dynamics, gimbal, rpy_matrix
+from headneck_plant.model import load_body
+from headneck_plant.resources import config_path
+
+NX = N_JOINT_STATE
+"""OCP states per stage: [q (6), qd (6)]."""
+NU = N_Q
+"""OCP controls per stage: joint torques (6), N m."""
+NB = N_BASE_INPUT
+"""Base inputs per stage (9): trunk proper acceleration, angular velocity, angular accel."""
+NY = NX + NU + 1
+"""Stage LSQ residual size: states, controls, head pitch in world."""
+NYN = NX + 1
+"""Terminal LSQ residual size: states, head pitch in world."""
+
+
+class MpcConfigError(ValueError):
+    """An MPC settings file has a missing or bad field; the message names the field."""
+
+
+def _six(*values: float) -> Tuple[float, ...]:
+    return tuple(float(v) for v in values)
+
+
+@dataclass(frozen=True)
+class MpcSettings:
+    """Settings of the head-neck NMPC (config/mpc.yaml). Vectors of 6 are in JOINT_NAMES order
+    (lower_pitch, lower_roll, lower_yaw, upper_pitch, upper_roll, upper_yaw).
+
+    Attributes:
+        body_file: the MPC's own body model file, resolved with
+            ``headneck_plant.resources.config_path`` (may differ from the plant's on purpose).
+        dt: control step and shooting interval, s (paper: 0.005).
+        horizon: number of shooting intervals N (paper: 25, 0.125 s).
+        substeps: RK4 steps per interval of the prediction model. Ours: 1; the fastest
+            mode of the default body linearized upright has |lambda| = 13.5 1/s, so
+            h |lambda| = 0.07, far inside RK4's stability limit of 2.8; each substep doubles
+            the preparation time. The plant integrates with its own setting (2).
+        w_q: stage weights of the joint angles, 1/rad^2. Paper fit: lower pitch 7.4e3, upper
+            pitch 9.5e4; roll and yaw ours: equal to the pitch weight of the same joint.
+        w_qd: stage weights of the joint rates, s^2/rad^2. Paper fit: lower pitch 1.0e4, upper
+            pitch 4.6e3; roll/yaw ours: as pitch of the same joint.
+        w_tau: stage weights of the torques, 1/(N m)^2. Paper fit: lower pitch 3.0e2, upper
+            pitch 9.8e1; roll/yaw ours: as pitch of the same joint.
+        w_head_pitch_world: stage weight of the head pitch in the world frame, 1/rad^2
+            (0 = off, the default; our optional output term).
+        wn_q, wn_qd: terminal weights of angles and rates (ours: equal to the stage weights).
+        wn_head_pitch_world: terminal weight of the head pitch in world (ours: as the stage).
+        q_min, q_max: joint angle bounds on x_1..x_N, rad (inf = unbounded). Ours: pitch
+            +-0.5 rad, far beyond the few degrees of the experimental responses [references.md,
+            Forbes 2013 protocol] and inside the plant's run-stopping limits; roll/yaw free.
+        qd_min, qd_max: joint rate bounds on x_1..x_N, rad/s. Ours: pitch +-5 rad/s, roll/yaw
+            free.
+        tau_min, tau_max: torque bounds, N m (paper: -20..20 on every joint).
+        qp_iter_max: HPIPM iteration limit per QP (ours).
+        qp_tol: HPIPM tolerance on stationarity/equality/inequality/complementarity (ours).
+        feedback_budget_ms: a feedback phase longer than this is counted as a blown budget and
+            its result replaced by the fallback (ours: 4 ms of the 5 ms tick).
+        relax_ticks: after an infeasible QP, solve this many ticks with the state bounds
+            dropped (torque bounds only: always feasible), then restore them (ours: N).
+        converged_tol: step-norm tolerance of the converged (SQP) mode.
+        converged_iter_max: iteration limit of the converged (SQP) mode.
+    """
+
+    body_file: str = 'body_50th_male.yaml'
+    dt: float = 0.005
+    horizon: int = 25
+    substeps: int = 1
+    w_q: Tuple[float, ...] = _six(7.4e3, 7.4e3, 7.4e3, 9.5e4, 9.5e4, 9.5e4)
+    w_qd: Tuple[float, ...] = _six(1.0e4, 1.0e4, 1.0e4, 4.6e3, 4.6e3, 4.6e3)
+    w_tau: Tuple[float, ...] = _six(3.0e2, 3.0e2, 3.0e2, 9.8e1, 9.8e1, 9.8e1)
+    w_head_pitch_world: float = 0.0
+    wn_q: Tuple[float, ...] = _six(7.4e3, 7.4e3, 7.4e3, 9.5e4, 9.5e4, 9.5e4)
+    wn_qd: Tuple[float, ...] = _six(1.0e4, 1.0e4, 1.0e4, 4.6e3, 4.6e3, 4.6e3)
+    wn_head_pitch_world: float = 0.0
+    q_min: Tuple[float, ...] = _six(-0.5, -math.inf, -math.inf, -0.5, -math.inf, -math.inf)
+    q_max: Tuple[float, ...] = _six(0.5, math.inf, math.inf, 0.5, math.inf, math.inf)
+    qd_min: Tuple[float, ...] = _six(-5.0, -math.inf, -math.inf, -5.0, -math.inf, -math.inf)
+    qd_max: Tuple[float, ...] = _six(5.0, math.inf, math.inf, 5.0, math.inf, math.inf)
+    tau_min: Tuple[float, ...] = _six(*([-20.0] * 6))
+    tau_max: Tuple[float, ...] = _six(*([20.0] * 6))
+    qp_iter_max: int = 30
+    qp_tol: float = 1e-8
+    feedback_budget_ms: float = 4.0
+    relax_ticks: int = 25
+    converged_tol: float = 1e-9
+    converged_iter_max: int = 50
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    # -- derived vectors -----------------------------------------------------------------------
+
+    def stage_weights(self) -> np.ndarray:
+        """Diagonal of W (19): [w_q, w_qd, w_tau, w_head_pitch_world]."""
+        return np.array([*self.w_q, *self.w_qd, *self.w_tau, self.w_head_pitch_world])
+
+    def terminal_weights(self) -> np.ndarray:
+        """Diagonal of W_N (13): [wn_q, wn_qd, wn_head_pitch_world]."""
+        return np.array([*self.wn_q, *self.wn_qd, self.wn_head_pitch_world])
+
+    def state_bounds(self) -> Tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) bounds of x = [q, qd] (12), rad and rad/s."""
+        return (np.array([*self.q_min, *self.qd_min]), np.array([*self.q_max, *self.qd_max]))
+
+    def torque_bounds(self) -> Tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) torque bounds (6), N m."""
+        return np.array(self.tau_min), np.array(self.tau_max)
+
+
+_VECTOR_FIELDS = ('w_q', 'w_qd', 'w_tau', 'wn_q', 'wn_qd', 'q_min', 'q_max', 'qd_min', 'qd_max',
+                  'tau_min', 'tau_max')
+_INT_FIELDS = ('horizon', 'substeps', 'qp_iter_max', 'relax_ticks', 'converged_iter_max')
+
+
+def _validate(s: MpcSettings) -> None:
+    def positive(name: str) -> None:
+        if not (getattr(s, name) > 0 and math.isfinite(getattr(s, name))):
+            raise MpcConfigError(f'mpc.{name}: must be finite and > 0, got {getattr(s, name)}')
+
+    for name in ('dt', 'qp_tol', 'feedback_budget_ms', 'converged_tol'):
+        positive(name)
+    for name in _INT_FIELDS:
+        v = getattr(s, name)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise MpcConfigError(f'mpc.{name}: must be an integer >= 1, got {v!r}')
+    for name in _VECTOR_FIELDS:
+        v = getattr(s, name)
+        if len(v) != N_Q:
+            raise MpcConfigError(f'mpc.{name}: expected {N_Q} values, got {len(v)}')
+        if any(math.isnan(c) for c in v):
+            raise MpcConfigError(f'mpc.{name}: NaN in {list(v)}')
+    for name in ('w_q', 'w_qd', 'w_tau', 'wn_q', 'wn_qd'):
+        if any(c < 0 or math.isinf(c) for c in getattr(s, name)):
+            raise MpcConfigError(f'mpc.{name}: weights must be finite and >= 0')
+    if any(c <= 0 for c in s.w_tau):
+        raise MpcConfigError('mpc.w_tau: torque weights must be > 0 (keeps the QP Hessian '
+                             'positive definite)')
+    for name in ('w_head_pitch_world', 'wn_head_pitch_world'):
+        v = getattr(s, name)
+        if not (v >= 0 and math.isfinite(v)):
+            raise MpcConfigError(f'mpc.{name}: must be finite and >= 0, got {v}')
+    for lo, hi in (('q_min', 'q_max'), ('qd_min', 'qd_max'), ('tau_min', 'tau_max')):
+        for i, (a, b) in enumerate(zip(getattr(s, lo), getattr(s, hi))):
+            if not a < b:
+                raise MpcConfigError(f'mpc.{lo}[{i}] = {a} must be < mpc.{hi}[{i}] = {b}')
+    if any(math.isinf(c) for c in (*s.tau_min, *s.tau_max)):
+        raise MpcConfigError('mpc.tau_min/tau_max: torque bounds must be finite')
+
+
+def _parse_number(v: Any, where: str) -> float:
+    if isinstance(v, str):
+        # YAML 1.1 (PyYAML) reads 7.4e3 (no dot/sign in the exponent) and 'inf' as strings.
+        text = v.strip().lower().replace('.inf', 'inf')
+        try:
+            return float(text)
+        except ValueError:
+            raise MpcConfigError(f'{where}: expected a number, got {v!r}') from None
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise MpcConfigError(f'{where}: expected a number, got {v!r}')
+    return float(v)
+
+
+def settings_from_dict(tree: Mapping[str, Any], where: str = 'mpc') -> MpcSettings:
+    """Build :class:`MpcSettings` from a mapping (the ``mpc:`` section of a YAML file).
+
+    Unknown keys are errors (a typo must not silently fall back to a default).
+    """
+    if not isinstance(tree, Mapping):
+        raise MpcConfigError(f'{where}: expected a mapping, got {type(tree).__name__}')
+    known = {f.name: f for f in fields(MpcSettings)}
+    kwargs = {}
+    for key, value in tree.items():
+        if key not in known:
+            raise MpcConfigError(f'{where}.{key}: unknown field (known: {sorted(known)})')
+        path = f'{where}.{key}'
+        if key == 'body_file':
+            if not isinstance(value, str) or not value:
+                raise MpcConfigError(f'{path}: expected a file name, got {value!r}')
+            kwargs[key] = value
+        elif key in _VECTOR_FIELDS:
+            if not isinstance(value, (list, tuple)):
+                raise MpcConfigError(f'{path}: expected a list of {N_Q} numbers, got {value!r}')
+            kwargs[key] = tuple(_parse_number(v, f'{path}[{i}]') for i, v in enumerate(value))
+        elif key in _INT_FIELDS:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise MpcConfigError(f'{path}: expected an integer, got {value!r}')
+            kwargs[key] = value
+        else:
+            kwargs[key] = _parse_number(value, path)
+    try:
+        return MpcSettings(**kwargs)
+    except MpcConfigError as exc:
+        raise MpcConfigError(f'{where}: {exc}') from exc
+
+
+def load_mpc_settings(path: Union[str, Path]) -> MpcSettings:
+    """Load the ``mpc:`` section of a YAML file (e.g. config/mpc.yaml).
+
+    Raises:
+        MpcConfigError: missing section, unknown field or bad value (named with the file).
+        FileNotFoundError: the file does not exist.
+    """
+    path = Path(path)
+    with path.open() as f:
+        try:
+            tree = yaml.safe_load(f)
+        except yaml.YAMLError as exc:
+            raise MpcConfigError(f'{path}: not valid YAML: {exc}') from exc
+    if not isinstance(tree, Mapping) or 'mpc' not in tree:
+        raise MpcConfigError(f'{path}: missing top-level section "mpc"')
+    return settings_from_dict(tree['mpc'], where=f'{path}: mpc')
+
+
+# -- symbolic OCP pieces ----------------------------------------------------------------------
+
+def _cholesky_solve(mass: ca.SX, rhs: ca.SX) -> ca.SX:
+    """Solve mass @ X = rhs for a symmetric positive definite 6x6 mass matrix (explicit
+    Cholesky in SX: a few hundred flops, no symbolic QR)."""
+    n = mass.shape[0]
+    low = [[None] * n for _ in range(n)]
+    for j in range(n):
+        s = mass[j, j]
+        for k in range(j):
+            s -= low[j][k] * low[j][k]
+        low[j][j] = ca.sqrt(s)
+        for i in range(j + 1, n):
+            s = mass[i, j]
+            for k in range(j):
+                s -= low[i][k] * low[j][k]
+            low[i][j] = s / low[j][j]
+    cols = []
+    for c in range(rhs.shape[1]):
+        y: List[ca.SX] = []
+        for i in range(n):
+            s = rhs[i, c]
+            for k in range(i):
+                s -= low[i][k] * y[k]
+            y.append(s / low[i][i])
+        x: List[ca.SX] = [None] * n
+        for i in reversed(range(n)):
+            s = y[i]
+            for k in range(i + 1, n):
+                s -= low[k][i] * x[k]
+            x[i] = s / low[i][i]
+        cols.append(ca.vertcat(*x))
+    return ca.horzcat(*cols)
+
+
+def ode_jacobian(dynamics: Dynamics) -> ca.Function:
+    """``ode_jac(x, u, b) -> (x_dot, J)`` with J = d x_dot / d[x, u, b] (12 x 27).
+
+    The joint accelerations solve M(q) qdd = tau - h(q, qd, b); their derivative is
+    M^-1 (d(tau - h)/dz - dM/dz qdd), evaluated with one Cholesky factor of M.
+    """
+    q = ca.SX.sym('q', N_Q)
+    qd = ca.SX.sym('qd', N_Q)
+    tau = ca.SX.sym('tau', NU)
+    b = ca.SX.sym('b', NB)
+    acc = ca.SX.sym('acc', N_Q)
+    mass = dynamics.mass_matrix(q)
+    h = dynamics.bias(q, qd, b)
+    z = ca.vertcat(q, qd, tau, b)
+    residual = tau - h - mass @ acc
+    g = ca.jacobian(residual, z)
+    qdd = _cholesky_solve(mass, tau - h)
+    g = ca.substitute(g, acc, qdd)
+    dqdd = _cholesky_solve(mass, g)
+    x = ca.vertcat(q, qd)
+    xdot = ca.vertcat(qd, qdd)
+    jac = ca.vertcat(ca.horzcat(ca.SX.zeros(N_Q, N_Q), ca.SX.eye(N_Q),
+                                ca.SX.zeros(N_Q, NU + NB)), dqdd)
+    return ca.Function('ode_jac', [x, tau, b], [xdot, jac], ['x', 'u', 'b'], ['x_dot', 'jac'])
+
+
+def rk4_sensitivities(dynamics: Dynamics, dt: float, substeps: int) -> ca.Function:
+    """``step_sens(x, u, b) -> (x_next, A, B, E)``: the RK4 step of
+    ``headneck_plant.integrator.rk4(dynamics.ode_joint, dt, substeps)`` and its Jacobians
+    A = dx_next/dx (12x12), B = dx_next/du (12x6), E = dx_next/db (12x9).
+
+    Sensitivities are propagated by the chain rule through the RK4 stages over the ODE Jacobian
+    (cheaper than AD through the step; ../shared/docs/numerics-measured.md). Built in MX so the
+    generated C calls one compiled ODE Jacobian per RK4 stage.
+    """
+    ode_jac = ode_jacobian(dynamics)
+    x = ca.MX.sym('x', NX)
+    u = ca.MX.sym('u', NU)
+    b = ca.MX.sym('b', NB)
+    nz = NX + NU + NB
+    h = dt / substeps
+    xk = x
+    sk = ca.horzcat(ca.MX(ca.DM.eye(NX)), ca.MX(NX, NU + NB))
+    zero_x = ca.MX(NX, NX)
+
+    def stage(xs: ca.MX, ss: ca.MX) -> Tuple[ca.MX, ca.MX]:
+        # d f(xs(z), u, b)/dz = J_x dxs/dz + [0, J_u, J_b]
+        f, jac = ode_jac(xs, u, b)
+        return f, jac[:, :NX] @ ss + ca.horzcat(zero_x, jac[:, NX:])
+
+    for _ in range(substeps):
+        k1, d1 = stage(xk, sk)
+        k2, d2 = stage(xk + 0.5 * h * k1, sk + 0.5 * h * d1)
+        k3, d3 = stage(xk + 0.5 * h * k2, sk + 0.5 * h * d2)
+        k4, d4 = stage(xk + h * k3, sk + h * d3)
+        xk = xk + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        sk = sk + (h / 6.0) * (d1 + 2 * d2 + 2 * d3 + d4)
+    assert sk.shape == (NX, nz)
+    return ca.Function('step_sens', [x, u, b],
+                       [xk, sk[:, :NX], sk[:, NX:NX + NU], sk[:, NX + NU:]],
+                       ['x', 'u', 'b'], ['x_next', 'A', 'B', 'E'])
+
+
+def head_pitch_world(body_q: ca.SX, rpy_trunk: ca.SX) -> ca.SX:
+    """Pitch (rad, gimbal convention, positive = flexion) of the head (link 2) in the world
+    frame: angles_of(R_trunk(rpy) @ R_link2(q))[0]."""
+    rot = rpy_matrix(rpy_trunk) @ gimbal(body_q[0], body_q[1], body_q[2]) @ gimbal(
+        body_q[3], body_q[4], body_q[5])
+    return angles_of(rot)[0]
+
+
+def lsq_functions() -> Tuple[ca.Function, ca.Function]:
+    """Stage and terminal LSQ residuals with their Jacobians.
+
+    ``stage_lsq(x, u, rpy) -> (y (19), Jy (19 x 18))`` and
+    ``terminal_lsq(x, rpy) -> (yN (13), JyN (13 x 12))``; rpy = trunk orientation held over the
+    horizon (for the head-in-space output).
+    """
+    x = ca.SX.sym('x', NX)
+    u = ca.SX.sym('u', NU)
+    rpy = ca.SX.sym('rpy', 3)
+    pitch = head_pitch_world(x[:N_Q], rpy)
+    y = ca.vertcat(x, u, pitch)
+    yn = ca.vertcat(x, pitch)
+    stage = ca.Function('stage_lsq', [x, u, rpy], [y, ca.jacobian(y, ca.vertcat(x, u))],
+                        ['x', 'u', 'rpy'], ['y', 'Jy'])
+    term = ca.Function('terminal_lsq', [x, rpy], [yn, ca.jacobian(yn, x)], ['x', 'rpy'],
+                       ['yN', 'JyN'])
+    return stage, term
+
+
+@dataclass
+class OcpLayout:
+    """Index layout of the OCP variables w = [x0, u0, x1, u1, ..., x_{N-1}, u_{N-1}, x_N].
+
+    Attributes:
+        horizon: N.
+        n_w: number of variables, N (12 + 6) + 12.
+        x_index: (N+1, 12) indices of x_k in w.
+        u_index: (N, 6) indices of u_k in w.
+    """
+
+    horizon: int
+    n_w: int = 0
+    x_index: np.ndarray = field(default_factory=lambda: np.zeros((0, NX), int))
+    u_index: np.ndarray = field(default_factory=lambda: np.zeros((0, NU), int))
+
+    def __post_init__(self) -> None:
+        n = self.horizon
+        self.n_w = n * (NX + NU) + NX
+        self.x_index = np.array([[k * (NX + NU) + i for i in range(NX)] for k in range(n + 1)])
+        self.u_index = np.array([[k * (NX + NU) + NX + i for i in range(NU)] for k in range(n)])
+
+    def split(self, w: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """(X (N+1, 12), U (N, 6)) from a variable vector w."""
+        return w[self.x_index], w[self.u_index]
+
+    def join(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
+        """Variable vector w from X (N+1, 12) and U (N, 6)."""
+        w = np.empty(self.n_w)
+        w[self.x_index] = xs
+        w[self.u_index] = us
+        return w
+
+
+def prediction_dynamics(settings: MpcSettings) -> Dynamics:
+    """The MPC's prediction model: Dynamics of ``settings.body_file`` (found with
+    ``headneck_plant.resources.config_path``; an absolute path is used as is)."""
+    path = Path(settings.body_file)
+    if not path.is_absolute():
+        path = config_path(settings.body_file)
+    return Dynamics(load_body(path))

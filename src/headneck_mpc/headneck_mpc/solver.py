@@ -1,0 +1,623 @@
+"""Warm-started real-time NMPC of the head-neck: ``make_step(x, d) -> tau``.
+
+ROS-free. Two controllers with the same API:
+
+- :class:`RtiController`: real-time iteration (one Gauss-Newton SQP step per tick, Diehl's
+  RTI). The preparation phase (``prepare()``, called after the command is sent) shifts the
+  previous solution, computes the 25 stage sensitivities (chain rule through the RK4 stages),
+  the gaps and the LSQ gradient and Gauss-Newton Hessian. The feedback phase
+  (``make_step``) only fixes the measured initial state, corrects the gaps for the newly
+  measured perturbation (x_{k+1} gap += E_k (b_new - b_prep)) and solves the structured QP
+  with HPIPM (mode ``speed_abs``). Both phases are one generated-C function each, compiled
+  once with the system compiler (``headneck_plant.codegen``) and cached.
+- :class:`ConvergedController`: the same OCP solved to convergence, by Gauss-Newton SQP on the
+  same compiled functions (``method='sqp'``) or by IPOPT with exact Hessian
+  (``method='ipopt'``); for validation and for the benchmark's reference.
+
+QP variables are deltas dw about the linearization point w_bar, ordered
+[dx0, du0, dx1, ..., dx_N] so HPIPM sees the OCP structure; gap rows read
+A_k dx_k + B_k du_k - dx_{k+1} = -(F(x_k, u_k, b_k) - x_{k+1}) - E_k db_k; dx0 is fixed by equal
+bounds.
+
+State bounds may make an RTI QP infeasible (the measured state can lie where no torque within
++-20 N m keeps x_1 inside). Our choice: state bounds apply to x_1..x_N only, and after a failed
+QP the controller drops them for ``relax_ticks`` ticks (torque bounds only: always feasible).
+Failure handling: a failed QP, a non-finite result or a blown feedback budget never emits its
+result; the controller emits the shifted previous plan (while it lasts), else zero torque,
+counts it, and recovers on the next tick.
+"""
+
+from collections import deque
+from dataclasses import dataclass, field, replace
+import math
+import os
+from pathlib import Path
+import time
+from typing import Deque, Dict, Optional, Tuple
+
+import casadi as ca
+import numpy as np
+
+from headneck_plant.codegen import compile_functions, DEFAULT_CFLAGS, load_compiled
+from headneck_plant.conventions import N_PERTURBATION, N_STATE, STATE_RPY_BASE
+from headneck_plant.dynamics import Dynamics
+from headneck_plant.integrator import rk4
+from headneck_mpc.ocp import (
+    lsq_functions, MpcSettings, NB, NU, NX, NY, NYN, OcpLayout, rk4_sensitivities)
+
+HPIPM_MODE = 'speed_abs'
+"""The only HPIPM mode that worked in generated code with CasADi 3.8.2 (``speed`` and
+``balance`` reported spurious failures; ../shared/docs/numerics-measured.md)."""
+
+TIMES_KEPT = 4000
+"""Per-call timings kept for statistics (ours: 20 s at 200 Hz)."""
+
+_FAULT_KINDS = ('qp_failure', 'nonfinite', 'budget')
+
+
+class SolverBuildError(RuntimeError):
+    """Building or compiling the controller failed (message carries the cause)."""
+
+
+@dataclass
+class ControllerStats:
+    """Counters and timings of a controller (all times in ms, wall clock of this process).
+
+    Attributes:
+        calls: make_step calls.
+        feedback_ms: recent feedback-phase durations (make_step), newest last.
+        prepare_ms: recent preparation-phase durations (prepare), newest last.
+        qp_failures: QPs that HPIPM reported as failed (incl. infeasible).
+        nonfinite: QP results with NaN/inf entries.
+        budget_overruns: feedback phases longer than ``feedback_budget_ms``.
+        fallback_shifted: ticks answered from the shifted previous plan.
+        fallback_zero: ticks answered with zero torque (no usable plan).
+        relaxed_ticks: ticks solved with the state bounds dropped.
+        status: outcome of the last make_step: 'ok', 'qp_failed', 'nonfinite', 'budget',
+            or 'not_started'.
+        qp_iterations: HPIPM iterations of the last sampled QP (see
+            ``RtiController.sample_qp_iterations``), -1 if never sampled.
+        sqp_iterations: SQP iterations of the last converged solve (ConvergedController).
+    """
+
+    calls: int = 0
+    feedback_ms: Deque[float] = field(default_factory=lambda: deque(maxlen=TIMES_KEPT))
+    prepare_ms: Deque[float] = field(default_factory=lambda: deque(maxlen=TIMES_KEPT))
+    qp_failures: int = 0
+    nonfinite: int = 0
+    budget_overruns: int = 0
+    fallback_shifted: int = 0
+    fallback_zero: int = 0
+    relaxed_ticks: int = 0
+    status: str = 'not_started'
+    qp_iterations: int = -1
+    sqp_iterations: int = 0
+
+    @property
+    def fallbacks(self) -> int:
+        """All ticks not answered by a fresh QP solution."""
+        return self.fallback_shifted + self.fallback_zero
+
+    def summary(self) -> Dict[str, float]:
+        """Percentiles (p50, p99, max) of the kept timings and the counters, flat dict."""
+        out: Dict[str, float] = {}
+        for name in ('feedback_ms', 'prepare_ms'):
+            arr = np.asarray(getattr(self, name), dtype=float)
+            for tag, val in (('p50', 50), ('p99', 99)):
+                out[f'{name}_{tag}'] = float(np.percentile(arr, val)) if arr.size else math.nan
+            out[f'{name}_max'] = float(arr.max()) if arr.size else math.nan
+        for name in ('calls', 'qp_failures', 'nonfinite', 'budget_overruns', 'fallback_shifted',
+                     'fallback_zero', 'relaxed_ticks', 'qp_iterations', 'sqp_iterations'):
+            out[name] = getattr(self, name)
+        return out
+
+
+def _casadi_dirs() -> Tuple[str, str]:
+    root = os.path.dirname(ca.__file__)
+    return os.path.join(root, 'include'), root
+
+
+class _Problem:
+    """The OCP as CasADi functions, sparsities and index layout (shared by both controllers)."""
+
+    def __init__(self, settings: MpcSettings, dynamics: Dynamics) -> None:
+        self.settings = settings
+        self.dynamics = dynamics
+        n = settings.horizon
+        self.layout = OcpLayout(n)
+        self.step_sens = rk4_sensitivities(dynamics, settings.dt, settings.substeps)
+        self.stage_lsq, self.terminal_lsq = lsq_functions()
+        self.base_input_map = dynamics.base_input.map(n)
+
+        xbar = ca.MX.sym('xbar', NX, n + 1)
+        ubar = ca.MX.sym('ubar', NU, n)
+        bbar = ca.MX.sym('bbar', NB, n)
+        rpy = ca.MX.sym('rpy', 3)
+        wy = ca.MX.sym('wy', NY)
+        wyn = ca.MX.sym('wyn', NYN)
+        xnext, a_all, b_all, e_all = self.step_sens.map(n, 'serial')(xbar[:, :n], ubar, bbar)
+        gaps = ca.vec(xnext - xbar[:, 1:])
+        y, jy = self.stage_lsq.map(n, 'serial')(xbar[:, :n], ubar, ca.repmat(rpy, 1, n))
+        yn, jyn = self.terminal_lsq(xbar[:, n], rpy)
+        h_blocks, g_blocks, a_rows = [], [], []
+        nxu = NX + NU
+        for k in range(n):
+            jk = jy[:, k * nxu:(k + 1) * nxu]
+            h_blocks.append(jk.T @ ca.diag(wy) @ jk)
+            g_blocks.append(jk.T @ (wy * y[:, k]))
+        h_blocks.append(jyn.T @ ca.diag(wyn) @ jyn)
+        g_blocks.append(jyn.T @ (wyn * yn))
+        hess = ca.diagcat(*h_blocks)
+        grad = ca.vertcat(*g_blocks)
+        minus_i = ca.MX(-ca.DM.eye(NX))
+        for k in range(n):
+            row = [ca.MX(NX, k * nxu), a_all[:, k * NX:(k + 1) * NX],
+                   b_all[:, k * NU:(k + 1) * NU], minus_i,
+                   ca.MX(NX, self.layout.n_w - (k + 1) * nxu - NX)]
+            a_rows.append(ca.horzcat(*row))
+        amat = ca.vertcat(*a_rows)
+        self.h_sparsity = hess.sparsity()
+        self.a_sparsity = amat.sparsity()
+        self.prepare = ca.Function(
+            'mpc_prepare', [xbar, ubar, bbar, rpy, wy, wyn],
+            [hess, grad, amat, gaps, e_all],
+            ['xbar', 'ubar', 'bbar', 'rpy', 'wy', 'wyn'], ['H', 'g', 'A', 'gaps', 'E'])
+
+        h_in = ca.MX.sym('H', self.h_sparsity)
+        a_in = ca.MX.sym('A', self.a_sparsity)
+        g_in = ca.MX.sym('g', self.layout.n_w)
+        gaps_in = ca.MX.sym('gaps', NX * n)
+        e_in = ca.MX.sym('E', NX, NB * n)
+        db = ca.MX.sym('db', NB, n)
+        lbw = ca.MX.sym('lbw', self.layout.n_w)
+        ubw = ca.MX.sym('ubw', self.layout.n_w)
+        corr = ca.vertcat(*[e_in[:, k * NB:(k + 1) * NB] @ db[:, k] for k in range(n)])
+        rhs = -(gaps_in + corr)
+        self.qp = ca.conic('mpc_qp', 'hpipm', {'h': self.h_sparsity, 'a': self.a_sparsity},
+                           self.qp_options())
+        sol = self.qp(h=h_in, g=g_in, a=a_in, lba=rhs, uba=rhs, lbx=lbw, ubx=ubw)
+        # Every HPIPM output is used: CasADi 3.8.2 crashed otherwise (numerics-measured.md).
+        self.feedback = ca.Function(
+            'mpc_feedback', [h_in, g_in, a_in, gaps_in, e_in, db, lbw, ubw],
+            [sol['x'], sol['lam_x'], sol['lam_a'], sol['cost']],
+            ['H', 'g', 'A', 'gaps', 'E', 'db', 'lbw', 'ubw'], ['dw', 'lam_x', 'lam_a', 'cost'])
+
+    def qp_options(self) -> dict:
+        """HPIPM options: structure given explicitly, mode speed_abs, settings' tolerance."""
+        s = self.settings
+        n = s.horizon
+        tol = s.qp_tol
+        return {
+            'N': n, 'nx': [NX] * (n + 1), 'nu': [NU] * n + [0], 'ng': [0] * (n + 1),
+            'error_on_fail': True,
+            'hpipm': {'mode': HPIPM_MODE, 'iter_max': s.qp_iter_max, 'res_g_max': tol,
+                      'res_b_max': tol, 'res_d_max': tol, 'res_m_max': tol},
+        }
+
+
+def build_compiled(problem: _Problem) -> Tuple[ca.Function, ca.Function]:
+    """Generate C for prepare and feedback, compile (cached by source hash), load both.
+
+    Links the casadi wheel's libhpipm and libblasfeo (rpath set, so no LD_LIBRARY_PATH).
+    """
+    inc, libdir = _casadi_dirs()
+    if not Path(libdir, 'libhpipm.so').is_file():
+        raise SolverBuildError(f'{libdir}: libhpipm.so not found in the casadi wheel')
+    extra = [f'-I{inc}', f'-L{libdir}', '-lhpipm', '-lblasfeo', f'-Wl,-rpath,{libdir}', '-lm']
+    # Two libraries: QP settings changes do not recompile the (slow to compile) model.
+    lib_p = compile_functions('headneck_mpc_prepare', [problem.prepare], cflags=DEFAULT_CFLAGS,
+                              extra_args=['-lm'])
+    lib_f = compile_functions('headneck_mpc_feedback', [problem.feedback],
+                              cflags=DEFAULT_CFLAGS, extra_args=extra)
+    return load_compiled(lib_p, 'mpc_prepare'), load_compiled(lib_f, 'mpc_feedback')
+
+
+class RtiController:
+    """Real-time iteration NMPC (see module docstring).
+
+    Args:
+        settings: OCP and solver settings.
+        dynamics: the MPC's prediction model (its own body, may differ from the plant's).
+        compiled: use generated C (default); False evaluates the same CasADi functions
+            interpreted (slow; for debugging and tests of the formulation).
+    """
+
+    def __init__(self, settings: MpcSettings, dynamics: Dynamics, compiled: bool = True
+                 ) -> None:
+        self.settings = settings
+        self.dynamics = dynamics
+        self.problem = _Problem(settings, dynamics)
+        self.layout = self.problem.layout
+        if compiled:
+            self._prepare_fn, self._feedback_fn = build_compiled(self.problem)
+        else:
+            self._prepare_fn, self._feedback_fn = self.problem.prepare, self.problem.feedback
+        self._wy = settings.stage_weights()
+        self._wyn = settings.terminal_weights()
+        self._set_bounds(settings)
+        self._faults: Deque[str] = deque()
+        self.stats = ControllerStats()
+        self.reset()
+
+    # -- configuration ----------------------------------------------------------------------
+
+    def _set_bounds(self, s: MpcSettings) -> None:
+        lay, n = self.layout, s.horizon
+        xlo, xhi = s.state_bounds()
+        ulo, uhi = s.torque_bounds()
+        self._lbw = np.full(lay.n_w, -np.inf)
+        self._ubw = np.full(lay.n_w, np.inf)
+        self._lbw[lay.x_index[1:]] = np.tile(xlo, (n, 1))
+        self._ubw[lay.x_index[1:]] = np.tile(xhi, (n, 1))
+        self._lbw[lay.u_index] = np.tile(ulo, (n, 1))
+        self._ubw[lay.u_index] = np.tile(uhi, (n, 1))
+        self._lbw_relaxed = self._lbw.copy()
+        self._ubw_relaxed = self._ubw.copy()
+        self._lbw_relaxed[lay.x_index[1:]] = -np.inf
+        self._ubw_relaxed[lay.x_index[1:]] = np.inf
+        self._tau_lo, self._tau_hi = ulo, uhi
+
+    def set_weights(self, **weights: object) -> None:
+        """Change cost weights at run time (no recompilation; they are inputs of the compiled
+        preparation). Keyword names are the MpcSettings weight fields: w_q, w_qd, w_tau,
+        w_head_pitch_world, wn_q, wn_qd, wn_head_pitch_world. Takes effect at the next
+        prepare().
+
+        Raises:
+            MpcConfigError: unknown name or bad value (named).
+        """
+        allowed = ('w_q', 'w_qd', 'w_tau', 'w_head_pitch_world', 'wn_q', 'wn_qd',
+                   'wn_head_pitch_world')
+        bad = [k for k in weights if k not in allowed]
+        if bad:
+            from headneck_mpc.ocp import MpcConfigError
+            raise MpcConfigError(f'set_weights: unknown weight(s) {bad} (allowed: {allowed})')
+        conv = {k: (float(v) if k.endswith('world') else tuple(float(c) for c in v))
+                for k, v in weights.items()}
+        self.settings = replace(self.settings, **conv)
+        self._wy = self.settings.stage_weights()
+        self._wyn = self.settings.terminal_weights()
+        self._prepared = None
+
+    def inject_fault(self, kind: str, ticks: int = 1) -> None:
+        """Testing aid: make the next ``ticks`` feedback phases fail as ``kind``
+        ('qp_failure', 'nonfinite' or 'budget'), exercising the fallback path."""
+        if kind not in _FAULT_KINDS:
+            raise ValueError(f'inject_fault: kind must be one of {_FAULT_KINDS}, got {kind!r}')
+        self._faults.extend([kind] * int(ticks))
+
+    def reset(self) -> None:
+        """Forget the trajectory and plan (next make_step starts from a cold, zero-torque
+        guess); counters are kept."""
+        n = self.settings.horizon
+        self._xbar: Optional[np.ndarray] = None          # (N+1, 12)
+        self._ubar = np.zeros((n, NU))
+        self._bbar: Optional[np.ndarray] = None          # (N, 9)
+        self._rpy = np.zeros(3)
+        self._prepared: Optional[tuple] = None
+        self._plan: Optional[np.ndarray] = None          # (N, 6) last good torque plan
+        self._plan_age = 0
+        self._relax_left = 0
+        self.last_solution: Optional[Tuple[np.ndarray, np.ndarray]] = None
+
+    # -- the two phases ---------------------------------------------------------------------
+
+    def base_inputs(self, x: np.ndarray, d: np.ndarray,
+                    d_preview: Optional[np.ndarray] = None) -> np.ndarray:
+        """Base inputs b_k (N, 9) over the horizon: trunk state held at x, perturbation held
+        at d or taken row by row from d_preview (N, 6)."""
+        n = self.settings.horizon
+        if d_preview is None:
+            b = np.asarray(self.dynamics.base_input(x, d)).ravel()
+            return np.tile(b, (n, 1))
+        dp = np.asarray(d_preview, dtype=float)
+        if dp.shape != (n, N_PERTURBATION):
+            raise ValueError(f'd_preview: expected shape ({n}, {N_PERTURBATION}), got '
+                             f'{dp.shape}')
+        if not np.all(np.isfinite(dp)):
+            raise ValueError('d_preview: non-finite value')
+        return np.asarray(self.problem.base_input_map(np.tile(x, (n, 1)).T, dp.T)).T
+
+    def _check_inputs(self, x: np.ndarray, d: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        x = np.asarray(x, dtype=float).ravel()
+        d = np.asarray(d, dtype=float).ravel()
+        if x.shape != (N_STATE,):
+            raise ValueError(f'x: expected {N_STATE} values, got {x.size}')
+        if d.shape != (N_PERTURBATION,):
+            raise ValueError(f'd: expected {N_PERTURBATION} values, got {d.size}')
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(d))):
+            raise ValueError('x/d: non-finite value')
+        return x, d
+
+    def _cold_start(self, xj: np.ndarray, b: np.ndarray) -> None:
+        n = self.settings.horizon
+        self._xbar = np.tile(xj, (n + 1, 1))
+        self._ubar = np.zeros((n, NU))
+        self._bbar = b.copy()
+
+    def _run_prepare(self) -> None:
+        out = self._prepare_fn(self._xbar.T, self._ubar.T, self._bbar.T, self._rpy,
+                               self._wy, self._wyn)
+        self._prepared = tuple(out)
+
+    def prepare(self) -> None:
+        """Preparation phase: shift the last solution by one tick and linearize about it
+        (sensitivities, gaps, LSQ gradient/Hessian). Call after the command has been sent."""
+        if self._xbar is None:
+            return
+        t0 = time.perf_counter()
+        self._shift()
+        self._run_prepare()
+        self.stats.prepare_ms.append(1e3 * (time.perf_counter() - t0))
+
+    def _shift(self) -> None:
+        self._xbar = np.vstack([self._xbar[1:], self._xbar[-1:]])
+        self._ubar = np.vstack([self._ubar[1:], self._ubar[-1:]])
+        self._bbar = np.vstack([self._bbar[1:], self._bbar[-1:]])
+
+    def make_step(self, x: np.ndarray, d: np.ndarray,
+                  d_preview: Optional[np.ndarray] = None) -> np.ndarray:
+        """Feedback phase: torques (6, N m, JOINT_NAMES order) for plant state x (24) and
+        perturbation d (6: trunk linear accel m/s^2, angular accel rad/s^2, world frame);
+        d_preview (N, 6) optional perturbation preview, row k held over interval k.
+
+        Never returns non-finite values or torques outside the bounds (see fallback).
+        """
+        t0 = time.perf_counter()
+        x, d = self._check_inputs(x, d)
+        self.stats.calls += 1
+        xj = x[:NX]
+        b = self.base_inputs(x, d, d_preview)
+        self._rpy = x[STATE_RPY_BASE].copy()
+        if self._xbar is None or not np.all(np.isfinite(self._xbar)):
+            self._cold_start(xj, b)
+            self._prepared = None
+        if self._prepared is None:
+            self._run_prepare()
+        fault = self._faults.popleft() if self._faults else None
+        plan, age = self._plan, self._plan_age
+        tau, status = self._feedback(xj, b, fault)
+        if status == 'ok' and (fault == 'budget' or 1e3 * (time.perf_counter() - t0)
+                               > self.settings.feedback_budget_ms):
+            # The new solution is valid (kept as linearization point) but late: answer from
+            # the previous plan if there is one, else the late one is the best we have.
+            self.stats.budget_overruns += 1
+            if plan is not None:
+                status = 'budget'
+        if status != 'ok':
+            tau = self._fallback(status, plan, age)
+        self.stats.status = status
+        self.stats.feedback_ms.append(1e3 * (time.perf_counter() - t0))
+        return tau
+
+    def _feedback(self, xj: np.ndarray, b: np.ndarray, fault: Optional[str]
+                  ) -> Tuple[np.ndarray, str]:
+        lay = self.layout
+        wbar = lay.join(self._xbar, self._ubar)
+        relaxed = self._relax_left > 0
+        lbw = (self._lbw_relaxed if relaxed else self._lbw) - wbar
+        ubw = (self._ubw_relaxed if relaxed else self._ubw) - wbar
+        dx0 = xj - self._xbar[0]
+        lbw[lay.x_index[0]] = dx0
+        ubw[lay.x_index[0]] = dx0
+        db = (b - self._bbar).T
+        hess, grad, amat, gaps, e_all = self._prepared
+        if relaxed:
+            self._relax_left -= 1
+            self.stats.relaxed_ticks += 1
+        try:
+            if fault == 'qp_failure':
+                raise RuntimeError('injected QP failure')
+            out = self._feedback_fn(hess, grad, amat, gaps, e_all, db, lbw, ubw)
+        except RuntimeError:
+            self.stats.qp_failures += 1
+            self._relax_left = self.settings.relax_ticks
+            return np.zeros(NU), 'qp_failed'
+        dw = np.asarray(out[0]).ravel()
+        if fault == 'nonfinite':
+            dw = dw * np.nan
+        if not np.all(np.isfinite(dw)):
+            self.stats.nonfinite += 1
+            return np.zeros(NU), 'nonfinite'
+        w = wbar + dw
+        xs, us = lay.split(w)
+        self._xbar, self._ubar, self._bbar = xs, us, b
+        self._plan = np.clip(us, self._tau_lo, self._tau_hi)
+        self._plan_age = 0
+        self.last_solution = (xs, us)
+        return self._plan[0].copy(), 'ok'
+
+    def _fallback(self, status: str, plan: Optional[np.ndarray], age: int) -> np.ndarray:
+        """Torque when this tick's QP result is not used: the previous plan shifted by its
+        age, else zero torque (and a cold start next tick)."""
+        self._plan, self._plan_age = plan, age + 1
+        if plan is not None and self._plan_age < self.settings.horizon:
+            self.stats.fallback_shifted += 1
+            return plan[self._plan_age].copy()
+        self.stats.fallback_zero += 1
+        self._plan = None
+        if status != 'budget':
+            self._xbar = None  # no usable plan or linearization: cold start next tick
+        return np.zeros(NU)
+
+    # -- diagnostics ------------------------------------------------------------------------
+
+    def sample_qp_iterations(self, x: np.ndarray, d: np.ndarray) -> int:
+        """Solve the QP of the current preparation with the interpreted HPIPM (same options)
+        and return its iteration count (generated code does not expose it). Costs about one
+        QP; call it from a low-rate diagnostics path, not in the tick."""
+        if self._prepared is None or self._xbar is None:
+            return -1
+        x, d = self._check_inputs(x, d)
+        lay = self.layout
+        wbar = lay.join(self._xbar, self._ubar)
+        lbw, ubw = self._lbw - wbar, self._ubw - wbar
+        dx0 = x[:NX] - self._xbar[0]
+        lbw[lay.x_index[0]] = dx0
+        ubw[lay.x_index[0]] = dx0
+        b = self.base_inputs(x, d)
+        hess, grad, amat, gaps, e_all = self._prepared
+        e = np.asarray(e_all)
+        db = b - self._bbar
+        corr = np.concatenate([e[:, k * NB:(k + 1) * NB] @ db[k]
+                               for k in range(self.settings.horizon)])
+        rhs = -(np.asarray(gaps).ravel() + corr)
+        try:
+            self.problem.qp(h=hess, g=grad, a=amat, lba=rhs, uba=rhs, lbx=lbw, ubx=ubw)
+        except RuntimeError:
+            pass  # a failed QP still reports its iteration count below
+        it = int(self.problem.qp.stats().get('iter_count', -1))
+        self.stats.qp_iterations = it
+        return it
+
+
+class ConvergedController:
+    """The same OCP solved to convergence at every call (validation reference).
+
+    Args:
+        settings, dynamics: as :class:`RtiController`.
+        method: 'sqp' (Gauss-Newton SQP with full steps on the compiled RTI functions, until
+            the step infinity-norm < converged_tol or converged_iter_max) or 'ipopt'
+            (CasADi nlpsol, exact Hessian, warm-started from the previous solution).
+        rti: an existing RtiController to reuse its compiled functions (method 'sqp').
+    """
+
+    def __init__(self, settings: MpcSettings, dynamics: Dynamics, method: str = 'sqp',
+                 rti: Optional[RtiController] = None) -> None:
+        if method not in ('sqp', 'ipopt'):
+            raise ValueError(f'method: expected "sqp" or "ipopt", got {method!r}')
+        self.settings = settings
+        self.dynamics = dynamics
+        self.method = method
+        self.stats = ControllerStats()
+        self.layout = OcpLayout(settings.horizon)
+        if method == 'sqp':
+            # The inner iterations have no time budget (validation, not real time).
+            self._rti = rti if rti is not None else RtiController(
+                replace(settings, feedback_budget_ms=1e9), dynamics)
+            self._rti.reset()
+        else:
+            self._rti = None
+            self._build_ipopt()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the warm start."""
+        self._w: Optional[np.ndarray] = None
+        self._lam_g: Optional[np.ndarray] = None
+        if self._rti is not None:
+            self._rti.reset()
+        self.last_solution: Optional[Tuple[np.ndarray, np.ndarray]] = None
+
+    def prepare(self) -> None:
+        """No preparation phase (everything happens in make_step); kept for the common API."""
+
+    def set_weights(self, **weights: object) -> None:
+        """As :meth:`RtiController.set_weights`."""
+        if self._rti is not None:
+            self._rti.set_weights(**weights)
+            self.settings = self._rti.settings
+        else:
+            tmp = replace(self.settings, **{k: (float(v) if k.endswith('world') else tuple(v))
+                                            for k, v in weights.items()})
+            self.settings = tmp
+            self._build_ipopt()
+
+    def make_step(self, x: np.ndarray, d: np.ndarray,
+                  d_preview: Optional[np.ndarray] = None) -> np.ndarray:
+        """Converged torques (6, N m) for plant state x (24) and perturbation d (6)."""
+        t0 = time.perf_counter()
+        self.stats.calls += 1
+        if self.method == 'sqp':
+            tau = self._sqp(x, d, d_preview)
+        else:
+            tau = self._ipopt(x, d, d_preview)
+        self.stats.feedback_ms.append(1e3 * (time.perf_counter() - t0))
+        return tau
+
+    def _sqp(self, x: np.ndarray, d: np.ndarray, d_preview: Optional[np.ndarray]
+             ) -> np.ndarray:
+        rti = self._rti
+        x, d = rti._check_inputs(x, d)
+        if rti._xbar is not None:
+            rti._shift()
+        tau = np.zeros(NU)
+        status = 'ok'
+        for it in range(self.settings.converged_iter_max):
+            prev = None if rti._xbar is None else rti.layout.join(rti._xbar, rti._ubar)
+            rti._prepared = None
+            tau = rti.make_step(x, d, d_preview)
+            if rti.stats.status != 'ok':
+                status = rti.stats.status
+                break
+            new = rti.layout.join(rti._xbar, rti._ubar)
+            if prev is not None and it > 0 and np.max(np.abs(new - prev)) < \
+                    self.settings.converged_tol:
+                break
+        self.stats.sqp_iterations = it + 1
+        self.stats.status = status
+        self.last_solution = rti.last_solution
+        return tau
+
+    # -- IPOPT ------------------------------------------------------------------------------
+
+    def _build_ipopt(self) -> None:
+        s, lay, n = self.settings, self.layout, self.settings.horizon
+        step = rk4(self.dynamics.ode_joint, s.dt, s.substeps, 'mpc_step')
+        stage_lsq, terminal_lsq = lsq_functions()
+        w = ca.MX.sym('w', lay.n_w)
+        p_b = ca.MX.sym('b', NB, n)
+        p_rpy = ca.MX.sym('rpy', 3)
+        xs = [w[lay.x_index[k].tolist()] for k in range(n + 1)]
+        us = [w[lay.u_index[k].tolist()] for k in range(n)]
+        wy, wyn = s.stage_weights(), s.terminal_weights()
+        cost = 0
+        gaps = []
+        for k in range(n):
+            y = stage_lsq(xs[k], us[k], p_rpy)[0]
+            cost += 0.5 * ca.sum1(wy * y ** 2)
+            gaps.append(step(xs[k], us[k], p_b[:, k]) - xs[k + 1])
+        yn = terminal_lsq(xs[n], p_rpy)[0]
+        cost += 0.5 * ca.sum1(wyn * yn ** 2)
+        nlp = {'x': w, 'p': ca.vertcat(ca.vec(p_b), p_rpy), 'f': cost, 'g': ca.vertcat(*gaps)}
+        opts = {'expand': True, 'print_time': False,
+                'ipopt': {'print_level': 0, 'tol': 1e-10, 'max_iter': 200,
+                          'warm_start_init_point': 'yes', 'sb': 'yes'}}
+        self._nlp = ca.nlpsol('mpc_ipopt', 'ipopt', nlp, opts)
+        tmp = RtiController.__new__(RtiController)
+        tmp.layout, tmp.settings = lay, s
+        RtiController._set_bounds(tmp, s)
+        self._lbw, self._ubw = tmp._lbw, tmp._ubw
+
+    def _ipopt(self, x: np.ndarray, d: np.ndarray, d_preview: Optional[np.ndarray]
+               ) -> np.ndarray:
+        lay, n = self.layout, self.settings.horizon
+        x = np.asarray(x, dtype=float).ravel()
+        d = np.asarray(d, dtype=float).ravel()
+        if d_preview is None:
+            b = np.tile(np.asarray(self.dynamics.base_input(x, d)).ravel(), (n, 1))
+        else:
+            b = np.asarray(self.dynamics.base_input.map(n)(
+                np.tile(x, (n, 1)).T, np.asarray(d_preview).T)).T
+        lbw, ubw = self._lbw.copy(), self._ubw.copy()
+        lbw[lay.x_index[0]] = x[:NX]
+        ubw[lay.x_index[0]] = x[:NX]
+        if self._w is None:
+            w0 = lay.join(np.tile(x[:NX], (n + 1, 1)), np.zeros((n, NU)))
+            lam = np.zeros(NX * n)
+        else:
+            xs, us = lay.split(self._w)
+            w0 = lay.join(np.vstack([xs[1:], xs[-1:]]), np.vstack([us[1:], us[-1:]]))
+            w0[lay.x_index[0]] = x[:NX]
+            lam = self._lam_g
+        sol = self._nlp(x0=w0, lbx=lbw, ubx=ubw, lbg=0, ubg=0, lam_g0=lam,
+                        p=np.concatenate([b.T.ravel(order='F'), x[STATE_RPY_BASE]]))
+        st = self._nlp.stats()
+        self.stats.status = 'ok' if st.get('success', False) else str(st.get('return_status'))
+        self.stats.sqp_iterations = int(st.get('iter_count', 0))
+        w = np.asarray(sol['x']).ravel()
+        self._w = w
+        self._lam_g = np.asarray(sol['lam_g']).ravel()
+        xs, us = lay.split(w)
+        self.last_solution = (xs, us)
+        return np.clip(us[0], self.settings.tau_min, self.settings.tau_max)
