@@ -1,0 +1,427 @@
+"""Linearized fast path: unconstrained linear MPC about upright and its linear closed loop.
+
+ROS-free. With the torque bounds inactive, the real-time-iteration MPC about upright reduces to
+an unconstrained linear-quadratic MPC, i.e. the finite-horizon LQR over the MPC's own horizon:
+
+    x_{i+1} = A x_i + B u_i + E (b - b0),   i = 0 .. N-1    (b held over the horizon)
+    J = sum_{i<N} x_i' Q x_i + u_i' R u_i + x_N' Q_N x_N   (LSQ costs, reference 0)
+
+with (A, B, E) the Jacobians at xj = 0, tau = u_g, b = b0 (trunk at rest) of the very RK4
+step (:func:`headneck_plant.integrator.rk4`, same dt and substeps) the MPC predicts with, and
+u_g = h(0, 0, b0) the static torque that holds upright (the head CoM lies forward of both
+joints, [M14] CoM x = 16.4 mm, so u_g = -0.62 N m on both pitch joints). The torque reference
+u_ref is 0 (the MPC's LSQ reference, ``torque_reference='zero'``, default) or u_g
+('gravity'). With v = u - u_ref the prediction is affine,
+x+ = A x + B v + E (b - b0) + B (u_ref - u_g), and the optimal first control is
+
+    u_0 = u_ref - K xj - K_b (b - b0) - k_1
+
+(K: 6 x 12 on the joint state [q, qd], K_b: 6 x 9 on the base inputs, trunk frame, k_1 the
+constant from the gravity offset; zero for 'gravity'). With a zero reference upright is not
+an equilibrium: the loop settles slowly at a small offset (the constant input ``1`` of the
+closed loop below), as the nonlinear MPC does. Closing the feedback around the linearized
+plant step (24 states, same integrator as the plant) gives a linear time-invariant closed loop
+whose frequency response at the excited multisine lines and whose response to a whole trial
+cost micro- to milliseconds instead of a nonlinear simulation.
+
+Units: x as in :mod:`headneck_plant.conventions` (rad, rad/s, m, m/s), u in N m, d in m/s^2
+and rad/s^2 (world), head outputs X_RH (m), x velocity (m/s), pitch (rad), pitch rate (rad/s).
+"""
+
+from dataclasses import dataclass, field, replace
+from typing import Dict, Mapping, Optional, Sequence, Tuple
+
+import casadi as ca
+import numpy as np
+from scipy import linalg, signal
+
+from headneck_plant.conventions import (
+    JOINT_NAMES, N_BASE_INPUT, N_JOINT_STATE, N_PERTURBATION, N_Q, N_STATE, STATE_P_BASE,
+    STATE_V_BASE)
+from headneck_plant.dynamics import Dynamics, resting_base_input
+from headneck_plant.integrator import rk4
+
+HEAD_SIGNALS: Tuple[str, ...] = ('x_rh', 'v_rh', 'pitch', 'pitch_rate')
+"""The paper's validation signals: head CoM x displacement rel. trunk (m), its x velocity (m/s),
+head pitch rel. trunk (rad, + = flexion), pitch rate (rad/s); all in the trunk frame."""
+
+HEAD_UNITS: Dict[str, str] = {'x_rh': 'm', 'v_rh': 'm/s', 'pitch': 'rad', 'pitch_rate': 'rad/s'}
+"""SI unit of each head signal."""
+
+PAPER_WEIGHTS: Dict[str, float] = {
+    'q_lower_pitch': 7.4e3, 'q_upper_pitch': 9.5e4,
+    'qd_lower_pitch': 1.0e4, 'qd_upper_pitch': 4.6e3,
+    'tau_lower_pitch': 3.0e2, 'tau_upper_pitch': 9.8e1,
+}
+"""The six fitted weights of the paper (references.md, 'Fitted weights')."""
+
+
+def weight_names() -> Tuple[str, ...]:
+    """Names of all 30 diagonal weights: ``q_<joint>``, ``qd_<joint>``, ``tau_<joint>``.
+
+    The terminal weights carry the prefix ``terminal_`` (``terminal_q_<joint>`` ...).
+    """
+    stage = tuple(f'q_{j}' for j in JOINT_NAMES) + tuple(f'qd_{j}' for j in JOINT_NAMES)
+    return stage + tuple(f'tau_{j}' for j in JOINT_NAMES) + tuple(f'terminal_{n}' for n in stage)
+
+
+@dataclass(frozen=True)
+class MpcWeights:
+    """Diagonal LSQ weights of the MPC (reference 0).
+
+    Attributes:
+        state: stage weights of [q(6) (1/rad^2), qd(6) (s^2/rad^2)], JOINT_NAMES order.
+        control: stage weights of the torques (1/(N m)^2), JOINT_NAMES order.
+        terminal: terminal weights of [q(6), qd(6)].
+    """
+
+    state: Tuple[float, ...]
+    control: Tuple[float, ...]
+    terminal: Tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        for name, n in (('state', N_JOINT_STATE), ('control', N_Q),
+                        ('terminal', N_JOINT_STATE)):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v < 0.0):
+                raise ValueError(f'MpcWeights.{name}: need {n} finite weights >= 0, got {v}')
+            object.__setattr__(self, name, tuple(float(a) for a in v))
+        if min(self.control) <= 0.0:
+            raise ValueError(f'MpcWeights.control: torque weights must be > 0, got '
+                             f'{self.control}')
+
+    def as_dict(self) -> Dict[str, float]:
+        """All 30 weights by name (see :func:`weight_names`)."""
+        return dict(zip(weight_names(), self.state + self.control + self.terminal))
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, float], base: Optional['MpcWeights'] = None,
+                  terminal_follows: bool = True) -> 'MpcWeights':
+        """Weights from ``values`` by name over ``base`` (default :func:`default_weights`).
+
+        With ``terminal_follows`` a stage state weight also sets its terminal weight (the
+        paper reports one weight per variable; our choice). Unknown names raise ValueError.
+        """
+        names = weight_names()
+        current = (base or default_weights()).as_dict()
+        for key, value in values.items():
+            if key not in current:
+                raise ValueError(f'unknown MPC weight {key!r}; known: {", ".join(names)}')
+            current[key] = float(value)
+            if terminal_follows and not key.startswith(('tau_', 'terminal_')):
+                current[f'terminal_{key}'] = float(value)
+        v = [current[n] for n in names]
+        return cls(tuple(v[0:12]), tuple(v[12:18]), tuple(v[18:30]))
+
+
+def default_weights() -> MpcWeights:
+    """The paper's six pitch weights; roll and yaw take the pitch weights of the same joint.
+
+    Roll/yaw values are our choice (the paper gives none; under anterior-posterior trunk
+    motion they are not excited). Terminal weights equal the stage weights (our choice).
+    """
+    p = PAPER_WEIGHTS
+    q = [p['q_lower_pitch']] * 3 + [p['q_upper_pitch']] * 3
+    qd = [p['qd_lower_pitch']] * 3 + [p['qd_upper_pitch']] * 3
+    r = [p['tau_lower_pitch']] * 3 + [p['tau_upper_pitch']] * 3
+    return MpcWeights(tuple(q + qd), tuple(r), tuple(q + qd))
+
+
+@dataclass(frozen=True)
+class LinearMpcSpec:
+    """What the linear MPC shares with the nonlinear one.
+
+    Attributes:
+        dt: control step, s (paper: 0.005).
+        horizon: prediction steps N (paper: 25).
+        substeps: RK4 substeps of the MPC's prediction model per step.
+        plant_substeps: RK4 substeps of the plant integrator per tick.
+        weights: LSQ weights.
+        torque_reference: 'zero' (the MPC's LSQ reference) or 'gravity' (the static torque
+            holding upright).
+    """
+
+    dt: float = 0.005
+    horizon: int = 25
+    substeps: int = 2
+    plant_substeps: int = 2
+    weights: MpcWeights = field(default_factory=default_weights)
+    torque_reference: str = 'zero'
+
+    def __post_init__(self) -> None:
+        if self.torque_reference not in ('gravity', 'zero'):
+            raise ValueError(f"LinearMpcSpec.torque_reference must be 'gravity' or 'zero', got "
+                             f'{self.torque_reference!r}')
+
+
+class LinearModel:
+    """Jacobians at upright rest of the MPC prediction step and of the plant step.
+
+    Built once per (dynamics, dt, substeps); the gains for new weights then cost a Riccati
+    recursion only. Attributes (numpy): ``a, b, e`` (joint model, 12x12, 12x6, 12x9),
+    ``ap, bp, ep`` (plant, 24x24, 24x6, 24x6), all at tau = ``u_gravity``; ``cbx, cbd``
+    (base input b = b0 + cbx x + cbd d, 9x24, 9x6), ``ch`` (head signals
+    :data:`HEAD_SIGNALS`, 4x24).
+    """
+
+    def __init__(self, dynamics: Dynamics, dt: float = 0.005, substeps: int = 2,
+                 plant_substeps: int = 2) -> None:
+        # numpy only (no CasADi objects kept): the model pickles into worker processes.
+        self.dt = dt
+        b0 = resting_base_input(dynamics.body)
+        self.b0 = b0
+        # Static torque holding upright with the trunk at rest: M qdd = tau - h, qdd = 0.
+        self.u_gravity = np.asarray(dynamics.bias(np.zeros(N_Q), np.zeros(N_Q), b0)).ravel()
+        xj = ca.SX.sym('xj', N_JOINT_STATE)
+        tau = ca.SX.sym('tau', N_Q)
+        bb = ca.SX.sym('b', N_BASE_INPUT)
+        step = rk4(dynamics.ode_joint, dt, substeps, 'mpc_step')(xj, tau, bb)
+        jac = ca.Function('jac_joint', [xj, tau, bb],
+                          [ca.jacobian(step, xj), ca.jacobian(step, tau), ca.jacobian(step, bb)])
+        u0 = self.u_gravity
+        self.a, self.b, self.e = (np.asarray(m) for m in jac(np.zeros(12), u0, b0))
+
+        x = ca.SX.sym('x', N_STATE)
+        d = ca.SX.sym('d', N_PERTURBATION)
+        xn = rk4(dynamics.ode_plant, dt, plant_substeps, 'plant_step')(x, tau, d)
+        bx = dynamics.base_input(x, d)
+        out = dynamics.head(x)
+        names = dynamics.head.name_out()
+        head = ca.vertcat(out[names.index('displacement')][0], out[names.index('vel')][0],
+                          out[names.index('angles')][0], out[names.index('angle_rates')][0])
+        jp = ca.Function('jac_plant', [x, tau, d],
+                         [ca.jacobian(xn, x), ca.jacobian(xn, tau), ca.jacobian(xn, d),
+                          ca.jacobian(bx, x), ca.jacobian(bx, d), ca.jacobian(head, x)])
+        mats = [np.asarray(m) for m in jp(np.zeros(N_STATE), u0, np.zeros(6))]
+        self.ap, self.bp, self.ep, self.cbx, self.cbd, self.ch = mats
+        # The trunk position and velocity only integrate d: they feed nothing back and no head
+        # signal depends on them, so the closed loop drops them (removes poles at z = 1).
+        drop = list(range(STATE_P_BASE.start, STATE_P_BASE.stop)) + list(
+            range(STATE_V_BASE.start, STATE_V_BASE.stop))
+        self.keep = np.array([i for i in range(N_STATE) if i not in drop])
+        others = np.setdiff1d(np.arange(N_STATE), drop)
+        coupling = (np.abs(self.ap[np.ix_(others, drop)]).max()
+                    + np.abs(self.cbx[:, drop]).max() + np.abs(self.ch[:, drop]).max())
+        if coupling > 1e-12:
+            raise RuntimeError(f'trunk position/velocity unexpectedly couple ({coupling:g})')
+
+
+def lq_gain(model: LinearModel, weights: MpcWeights, horizon: int,
+            u_ref: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First-step gains (K (6x12), K_b (6x9), k_1 (6)) of the unconstrained LQ MPC.
+
+    Riccati recursion on the state augmented with the held base-input deviation and a
+    constant, z = [xj, b - b0, 1], z+ = [[A, E, c], [0, I, 0], [0, 0, 1]] z + [B; 0; 0] v with
+    c = B (u_ref - u_g) and v = u - u_ref; terminal weight diag(Q_N, 0, 0).
+    u_0 = u_ref - K xj - K_b (b - b0) - k_1. ``u_ref`` default 0 (the MPC's LSQ reference).
+    """
+    if horizon < 1:
+        raise ValueError(f'horizon must be >= 1, got {horizon}')
+    n, m, nb = N_JOINT_STATE, N_Q, N_BASE_INPUT
+    u_ref = np.zeros(m) if u_ref is None else np.asarray(u_ref, dtype=float)
+    c = model.b @ (u_ref - model.u_gravity)
+    nz = n + nb + 1
+    az = np.zeros((nz, nz))
+    az[:n, :n], az[:n, n:n + nb], az[:n, -1] = model.a, model.e, c
+    az[n:, n:] = np.eye(nb + 1)
+    bz = np.vstack([model.b, np.zeros((nb + 1, m))])
+    q = np.zeros((nz, nz))
+    q[:n, :n] = np.diag(weights.state)
+    r = np.diag(weights.control)
+    p = np.zeros_like(q)
+    p[:n, :n] = np.diag(weights.terminal)
+    gain = np.zeros((m, nz))
+    for _ in range(horizon):
+        pb = p @ bz
+        gain = linalg.solve(r + bz.T @ pb, pb.T @ az, assume_a='pos')
+        p = q + az.T @ p @ (az - bz @ gain)
+        p = 0.5 * (p + p.T)
+    return gain[:, :n], gain[:, n:n + nb], gain[:, -1]
+
+
+@dataclass
+class LinearClosedLoop:
+    """Discrete LTI closed loop (plant + linear MPC) from d (6) to head signals and torques.
+
+    s_{k+1} = A s_k + B [d_k, 1], y_k = C s_k + D [d_k, 1] with s the deviation of the plant
+    state from upright rest without the trunk position/velocity (18), y the deviation of
+    [x_rh, v_rh, pitch, pitch_rate, tau(6)] from upright rest with u = u_g. Input 7 is the
+    constant 1 (the gravity offset of a zero torque reference; it drives the slow sag).
+
+    Attributes:
+        a, b, c, d: state-space matrices.
+        dt: sample time, s.
+        k, kb, k1: the feedback gains used.
+        u_offset: torque (6) at upright rest, u_g: add it to the torque rows of y.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    d: np.ndarray
+    dt: float
+    k: np.ndarray
+    kb: np.ndarray
+    k1: np.ndarray
+    u_offset: np.ndarray
+
+    def spectral_radius(self) -> float:
+        """Largest closed-loop eigenvalue modulus (< 1: stable)."""
+        return float(np.max(np.abs(np.linalg.eigvals(self.a))))
+
+    def frf(self, freqs: np.ndarray, channel: int = 0) -> np.ndarray:
+        """Frequency response (len(freqs), 10) from d[channel] to y at ``freqs`` (Hz)."""
+        freqs = np.asarray(freqs, dtype=float)
+        z = np.exp(2j * np.pi * freqs * self.dt)
+        eye = np.eye(self.a.shape[0])
+        out = np.empty((freqs.size, self.c.shape[0]), dtype=complex)
+        for i, zi in enumerate(z):
+            out[i] = self.c @ np.linalg.solve(zi * eye - self.a, self.b[:, channel]) + \
+                self.d[:, channel]
+        return out
+
+    def periodic_response(self, d_period: np.ndarray, rel_tol: float = 1e-9) -> np.ndarray:
+        """Steady-state response (P, 10) to one period (P, 6) of a periodic input.
+
+        Exact for a stable loop: Y_k = H(e^{j 2 pi k / P}) D_k at the FFT bins of one period;
+        bins whose input magnitude is below ``rel_tol`` times the largest are skipped (a
+        multisine excites only its lines, so this costs one solve per line). The DC bin is
+        skipped too: the trunk orientation states are integrators (a pole at z = 1), and a
+        periodic input with a mean would not have a periodic response.
+        """
+        d_period = _with_constant(d_period)
+        p_len = d_period.shape[0]
+        spec = np.fft.rfft(d_period, axis=0)
+        mag = np.abs(spec)
+        active = np.nonzero(mag.max(axis=1) > rel_tol * max(mag.max(), 1e-300))[0]
+        active = active[active > 0]
+        y_spec = np.zeros((spec.shape[0], self.c.shape[0]), dtype=complex)
+        eye = np.eye(self.a.shape[0])
+        for k in active:
+            zk = np.exp(2j * np.pi * k / p_len)
+            y_spec[k] = self.c @ np.linalg.solve(zk * eye - self.a, self.b @ spec[k]) + \
+                self.d @ spec[k]
+        return np.fft.irfft(y_spec, n=p_len, axis=0)
+
+    def simulate(self, d: np.ndarray) -> np.ndarray:
+        """Response (n, 10) from upright rest to d (n, 6); y_k uses s_k and d_k.
+
+        Plain state recursion (reference implementation; see :meth:`simulate_fast`).
+        """
+        d = _with_constant(d)
+        s = np.zeros(self.a.shape[0])
+        y = np.empty((d.shape[0], self.c.shape[0]))
+        for k in range(d.shape[0]):
+            y[k] = self.c @ s + self.d @ d[k]
+            s = self.a @ s + self.b @ d[k]
+        return y
+
+    def reachable(self, channels: Sequence[int], rel_tol: float = 1e-12) -> np.ndarray:
+        """Indices of the states structurally reachable from input ``channels``.
+
+        Entries below ``rel_tol`` times the largest of their matrix count as zero (round-off
+        of the CasADi Jacobians). Under anterior-posterior input only the pitch states are
+        reachable (4 of 18), which keeps :meth:`simulate_fast` small and well conditioned.
+        """
+        a_on = np.abs(self.a) > rel_tol * np.abs(self.a).max()
+        reach = np.zeros(self.a.shape[0], dtype=bool)
+        for ch in channels:
+            reach |= np.abs(self.b[:, ch]) > rel_tol * max(np.abs(self.b).max(), 1e-300)
+        while True:
+            new = reach | a_on[:, reach].any(axis=1)
+            if np.array_equal(new, reach):
+                return np.nonzero(reach)[0]
+            reach = new
+
+    def simulate_fast(self, d: np.ndarray, outputs: Optional[Sequence[int]] = None
+                      ) -> np.ndarray:
+        """Same as :meth:`simulate` (from rest) through ``scipy.signal.lfilter``.
+
+        The loop is reduced to the states reachable from the nonzero input channels, turned
+        into one transfer function per (output, channel) (``scipy.signal.ss2tf``) and filtered
+        in C. ``outputs``: rows of y to compute (default all); returns (n, len(outputs)).
+        """
+        d = _with_constant(d)
+        outputs = list(range(self.c.shape[0])) if outputs is None else list(outputs)
+        used = [j for j in range(d.shape[1]) if np.any(d[:, j] != 0.0)]
+        y = np.zeros((d.shape[0], len(outputs)))
+        if not used:
+            return y
+        idx = self.reachable(used)
+        a = self.a[np.ix_(idx, idx)]
+        c = self.c[np.ix_(outputs, idx)]
+        for j in used:
+            num, den = signal.ss2tf(a, self.b[idx, j:j + 1], c, self.d[outputs, j:j + 1])
+            for i in range(len(outputs)):
+                y[:, i] += signal.lfilter(num[i], den, d[:, j])
+        return y
+
+
+def _with_constant(d: np.ndarray) -> np.ndarray:
+    d = np.asarray(d, dtype=float)
+    if d.ndim != 2 or d.shape[1] != N_PERTURBATION:
+        raise ValueError(f'd must be (n, {N_PERTURBATION}), got {d.shape}')
+    return np.hstack([d, np.ones((d.shape[0], 1))])
+
+
+def closed_loop(model: LinearModel, weights: MpcWeights, horizon: int,
+                torque_reference: str = 'zero') -> LinearClosedLoop:
+    """Close the linear MPC of ``weights`` around the linearized plant step."""
+    u_ref = model.u_gravity if torque_reference == 'gravity' else np.zeros(N_Q)
+    k, kb, k1 = lq_gain(model, weights, horizon, u_ref)
+    sel = np.zeros((N_JOINT_STATE, N_STATE))
+    sel[:, :N_JOINT_STATE] = np.eye(N_JOINT_STATE)
+    fx = k @ sel + kb @ model.cbx            # u = -fx x - fd d
+    fd = np.hstack([kb @ model.cbd, (k1 - (u_ref - model.u_gravity))[:, None]])
+    keep = model.keep
+    ep = np.hstack([model.ep, np.zeros((N_STATE, 1))])
+    a = (model.ap - model.bp @ fx)[np.ix_(keep, keep)]
+    b = (ep - model.bp @ fd)[keep]
+    c = np.vstack([model.ch[:, keep], -fx[:, keep]])
+    dd = np.vstack([np.zeros((len(HEAD_SIGNALS), N_PERTURBATION + 1)), -fd])
+    return LinearClosedLoop(a, b, c, dd, model.dt, k, kb, k1, model.u_gravity)
+
+
+class LinearMpcController:
+    """The linear MPC as a controller with the RtiController interface (make_step, ...).
+
+    ``make_step(x, d)`` returns u = u_ref - K x[:12] - K_b (base_input(x, d) - b0) - k_1, with
+    the nonlinear
+    base input of :class:`Dynamics` (what the nonlinear MPC sees). Optional clipping to
+    +-``tau_max`` (N m). Used by the fast path and as a stand-in controller in tests.
+    """
+
+    def __init__(self, dynamics: Dynamics, spec: LinearMpcSpec = LinearMpcSpec(),
+                 tau_max: Optional[float] = None, model: Optional[LinearModel] = None) -> None:
+        self.dynamics = dynamics
+        self.spec = spec
+        self.tau_max = tau_max
+        self.model = model or LinearModel(dynamics, spec.dt, spec.substeps,
+                                          spec.plant_substeps)
+        self.u_ref = (self.model.u_gravity if spec.torque_reference == 'gravity'
+                      else np.zeros(N_Q))
+        self.k, self.kb, self.k1 = lq_gain(self.model, spec.weights, spec.horizon, self.u_ref)
+        self.stats: Dict[str, float] = {'calls': 0}
+
+    def set_weights(self, weights: MpcWeights) -> None:
+        """New LSQ weights (recomputes the gains; no code generation)."""
+        self.spec = replace(self.spec, weights=weights)
+        self.k, self.kb, self.k1 = lq_gain(self.model, weights, self.spec.horizon, self.u_ref)
+
+    def make_step(self, x: np.ndarray, d: np.ndarray,
+                  d_preview: Optional[Sequence[np.ndarray]] = None) -> np.ndarray:
+        """Torques (6, N m) for plant state x (24) and perturbation d (6); preview ignored."""
+        b = np.asarray(self.dynamics.base_input(x, d)).ravel()
+        u = (self.u_ref - self.k @ np.asarray(x[:N_JOINT_STATE])
+             - self.kb @ (b - self.model.b0) - self.k1)
+        if self.tau_max is not None:
+            u = np.clip(u, -self.tau_max, self.tau_max)
+        self.stats['calls'] += 1
+        return u
+
+    def prepare(self) -> None:
+        """Nothing to prepare (interface compatibility)."""
+
+    def reset(self) -> None:
+        """Forget call counts (interface compatibility)."""
+        self.stats = {'calls': 0}

@@ -1,0 +1,100 @@
+"""Bridge to headneck_mpc: MPC settings <-> :class:`MpcWeights`, the RTI controller, YAML.
+
+The weights YAML written by the fit is an ``mpc:`` section with the MpcSettings weight
+fields (w_q, w_qd, w_tau: stage; wn_q, wn_qd: terminal; 6 values each, JOINT_NAMES order),
+so ``headneck_mpc.ocp.load_mpc_settings`` reads it and it can be merged into config/mpc.yaml.
+"""
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Union
+
+import yaml
+
+from headneck_lab.linearized import LinearMpcSpec, MpcWeights
+from headneck_plant.dynamics import Dynamics
+
+WEIGHT_FIELDS = ('w_q', 'w_qd', 'w_tau', 'wn_q', 'wn_qd')
+"""MpcSettings fields the fit writes."""
+
+
+def weights_from_settings(settings: Any) -> MpcWeights:
+    """MpcWeights of a headneck_mpc MpcSettings."""
+    return MpcWeights(tuple(settings.w_q) + tuple(settings.w_qd), tuple(settings.w_tau),
+                      tuple(settings.wn_q) + tuple(settings.wn_qd))
+
+
+def weight_fields(weights: MpcWeights) -> Dict[str, List[float]]:
+    """The MpcSettings weight fields of ``weights``."""
+    return {'w_q': list(weights.state[:6]), 'w_qd': list(weights.state[6:]),
+            'w_tau': list(weights.control), 'wn_q': list(weights.terminal[:6]),
+            'wn_qd': list(weights.terminal[6:])}
+
+
+def default_settings(mpc_config: Optional[Path] = None) -> Any:
+    """MpcSettings from ``mpc_config`` or the installed/dev config mpc.yaml, else defaults."""
+    from headneck_mpc.ocp import load_mpc_settings, MpcSettings
+    from headneck_plant.resources import config_path
+    if mpc_config is not None:
+        return load_mpc_settings(mpc_config)
+    try:
+        return load_mpc_settings(config_path('mpc.yaml', 'headneck_mpc'))
+    except FileNotFoundError:
+        return MpcSettings()
+
+
+def linear_spec(settings: Any, weights: Optional[MpcWeights] = None) -> LinearMpcSpec:
+    """The linear MPC matching ``settings`` (dt, horizon, substeps, weights; zero torque ref)."""
+    return LinearMpcSpec(dt=settings.dt, horizon=settings.horizon, substeps=settings.substeps,
+                         weights=weights or weights_from_settings(settings))
+
+
+def rti_controller(dynamics: Dynamics, weights: Optional[MpcWeights] = None,
+                   mpc_config: Optional[Path] = None) -> Any:
+    """headneck_mpc RtiController with ``weights`` over the settings of ``mpc_config``.
+
+    The controller predicts with ``dynamics`` (pass the MPC's own body if it differs).
+    """
+    from headneck_mpc.solver import RtiController
+    settings = default_settings(mpc_config)
+    if weights is not None:
+        settings = replace(settings, **{k: tuple(v) for k, v in weight_fields(weights).items()})
+    return RtiController(settings, dynamics)
+
+
+def write_weights_yaml(weights: MpcWeights, path: Union[str, Path], comment: str = '') -> Path:
+    """Write ``weights`` as an ``mpc:`` weights section (header lines from ``comment``)."""
+    path = Path(path)
+    head = ''.join(f'# {line}\n' for line in comment.splitlines())
+    body = yaml.safe_dump({'mpc': weight_fields(weights)}, default_flow_style=None,
+                          sort_keys=False)
+    path.write_text(head + body, encoding='utf-8')
+    return path
+
+
+def load_weights_yaml(path: Union[str, Path], base: Optional[MpcWeights] = None
+                      ) -> MpcWeights:
+    """Weights from the ``mpc:`` section of a YAML file (fit output or mpc.yaml).
+
+    Missing weight fields keep ``base`` (default: the paper weights); other MPC fields are
+    ignored here. Raises ValueError naming the file and field.
+    """
+    path = Path(path)
+    tree = yaml.safe_load(path.read_text(encoding='utf-8'))
+    if not isinstance(tree, dict) or not isinstance(tree.get('mpc'), dict):
+        raise ValueError(f'{path}: missing top-level mapping "mpc"')
+    cur = weight_fields(base or MpcWeights.from_dict({}))
+    for key in WEIGHT_FIELDS:
+        if key in tree['mpc']:
+            v = tree['mpc'][key]
+            if not isinstance(v, list) or len(v) != 6:
+                raise ValueError(f'{path}: mpc.{key}: expected a list of 6 numbers, got {v!r}')
+            try:
+                cur[key] = [float(a) for a in v]
+            except (TypeError, ValueError):
+                raise ValueError(f'{path}: mpc.{key}: not numbers: {v!r}') from None
+    try:
+        return MpcWeights(tuple(cur['w_q'] + cur['w_qd']), tuple(cur['w_tau']),
+                          tuple(cur['wn_q'] + cur['wn_qd']))
+    except ValueError as exc:
+        raise ValueError(f'{path}: {exc}') from exc
