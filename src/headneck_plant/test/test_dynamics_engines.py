@@ -146,3 +146,29 @@ def test_trunk_velocity_does_not_matter(engine):
     q, qd, tau, motion = _samples(3, seed=5)[2]  # a moving, rotating trunk
     still = replace(motion, v_world=np.zeros(3))
     assert _rel(ref.forward(q, qd, tau, motion), ref.forward(q, qd, tau, still)) < 1e-12
+
+
+def test_kinematics_and_signs_agree_with_mujoco():
+    """Link CoM and joint 2 positions (trunk frame) from Dynamics.points against MuJoCo's
+    forward kinematics (trunk at the origin, identity orientation), and the documented signs:
+    positive lower pitch moves the head forward (+x), positive lower roll to the right (-y).
+    Tolerance 1e-14 m: round-off of products of O(0.1 m) terms."""
+    import mujoco
+    body = _body()
+    dyn = Dynamics(body)
+    ref = MujocoReference(body)
+    rng = np.random.default_rng(6)
+    link1, link2 = (mujoco.mj_name2id(ref.model, mujoco.mjtObj.mjOBJ_BODY, n)
+                    for n in ('link1', 'link2'))
+    for _ in range(50):
+        q = rng.uniform(-1.0, 1.0, 6) * Q_RANGE
+        ref.data.qpos[:] = np.concatenate([np.zeros(3), [1.0, 0.0, 0.0, 0.0], q])
+        mujoco.mj_kinematics(ref.model, ref.data)
+        joint2, com1, com2 = (np.asarray(v).ravel() for v in dyn.points(q))
+        np.testing.assert_allclose(com1, ref.data.xipos[link1], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(com2, ref.data.xipos[link2], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(joint2, ref.data.xpos[link2], rtol=0, atol=1e-14)
+    neutral = np.asarray(dyn.points(np.zeros(6))[2]).ravel()
+    flexed = np.asarray(dyn.points(np.array([0.2, 0, 0, 0, 0, 0]))[2]).ravel()
+    bent_right = np.asarray(dyn.points(np.array([0, 0.2, 0, 0, 0, 0]))[2]).ravel()
+    assert flexed[0] > neutral[0] + 0.01 and bent_right[1] < neutral[1] - 0.01
