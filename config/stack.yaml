@@ -1,0 +1,59 @@
+# The whole trial for launch_trial (headneck_lab.launcher; field reference in
+# src/headneck_lab/headneck_lab/stack.py). Units: s. Placeholders in parameter values:
+# ${duration} ${profile} ${source} ${mode} ${bag_dir}.
+stack:
+  mode: realtime                 # realtime | lockstep (architecture.md "Modes")
+  duration: null                 # s; null = the perturbation profile's length
+  profile: ap_0p3_2p0            # config/profiles/<name>.yaml (perturbation_player)
+  output_dir: runs               # default bag: runs/<UTC time>_<mode> (--bag-dir overrides)
+  startup_timeout: 60.0          # s, ours: first start may compile the CasADi code (codegen cache)
+  shutdown_timeout: 10.0         # s, ours: per escalation step SIGINT -> SIGTERM -> SIGKILL
+  environment:
+    # UDP only: no Fast DDS shared-memory segments, so a killed node leaves nothing in /dev/shm
+    # (FASTDDS_BUILTIN_TRANSPORTS, Fast DDS >= 2.13; the venv has 2.14).
+    FASTDDS_BUILTIN_TRANSPORTS: UDPv4
+  record:
+    enabled: true
+    topics: [/trunk/accel, /headneck/joint_states, /trunk/odom, /headneck/torque_cmd,
+             /headneck/head_pose, /headneck/head_twist, /headneck/markers, /diagnostics,
+             /clock]
+    parameters:
+      flush_period: 1.0          # s, ours: at most ~1 s of data lost if the recorder is killed
+      compression: none          # CPU is scarce (2 cores); bags are small
+  nodes:                         # start order; the recorder (implicit) starts first
+    mpc:
+      module: headneck_mpc.mpc_node
+      node_name: headneck_mpc
+      package: headneck_mpc
+      params_file: mpc.yaml
+      modes:
+        realtime: {mode: realtime}
+        lockstep: {mode: lockstep, use_sim_time: true}
+    plant:
+      module: headneck_plant.plant_node
+      node_name: headneck_plant
+      package: headneck_plant
+      params_file: plant.yaml
+      parameters:
+        end_time: ${duration}    # the plant exits 0 at the end of the trial
+      modes:
+        realtime: {mode: realtime}
+        lockstep: {mode: lockstep}
+    player:
+      module: perturbation_player.player_node
+      node_name: perturbation_player
+      package: perturbation_player
+      params_file: player.yaml
+      parameters:
+        profile: ${profile}
+        source: ${source}
+      modes:
+        # realtime: start once plant, MPC and recorder listen (no sample lost at the start)
+        realtime: {mode: realtime, wait_for_subscribers: 3}
+        lockstep: {mode: lockstep, use_sim_time: true, wait_for_subscribers: 3}
+  wiring:                        # docs/interfaces.md topics that must match before the run
+    - {topic: /trunk/accel, publisher: player, subscribers: [plant, mpc, recorder]}
+    - {topic: /headneck/joint_states, publisher: plant, subscribers: [mpc, recorder]}
+    - {topic: /trunk/odom, publisher: plant, subscribers: [mpc, recorder]}
+    - {topic: /headneck/torque_cmd, publisher: mpc, subscribers: [plant, recorder]}
+    - {topic: /clock, publisher: plant, subscribers: [player, mpc, recorder], modes: [lockstep]}

@@ -1,0 +1,584 @@
+"""``launch_trial``: run a whole trial (player, plant, MPC, recorder) as separate processes.
+
+One stack YAML (:mod:`headneck_lab.stack`) gives each node's module, params file, parameters
+per mode and the wiring to check. The launcher
+
+1. checks the perturbation source (a bad profile/CSV/bag: exit 2 naming the file and line),
+2. starts each node with ``python -m <module> --ros-args -r __node:=<name> --params-file F -p
+   k:=v`` in its own process group (children get SIGTERM if the launcher dies),
+3. waits until every wire is matched: the publisher node and each subscriber node on the topic
+   with compatible QoS (graph query; deadline ``startup_timeout``; the error names the topic
+   and the missing node),
+4. runs for the trial duration (``--duration``, else the stack's, else the profile's length)
+   with a one-line progress bar (lockstep: sim time from /clock; realtime: wall time),
+5. stops everything (SIGINT to each process group, then SIGTERM, then SIGKILL; the recorder
+   last so it sees every message) on completion, Ctrl-C/SIGTERM or when a node dies,
+6. prints a summary (node exit codes, ticks and deadline misses from the plant's
+   /diagnostics, messages per topic in the bag, lockstep speed-up) and exits non-zero if a node
+   died or failed.
+
+Parameter values in the stack may use placeholders: ``${duration}`` (s, a number),
+``${profile}``, ``${source}``, ``${mode}``, ``${bag_dir}``.
+"""
+
+import argparse
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+
+from headneck_lab import bag
+from headneck_lab.stack import load_stack, NodeSpec, RECORDER, Stack, StackError, Wire
+
+EXIT_OK = 0
+EXIT_NODE_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+"""Exit codes: 130 = 128 + SIGINT, the shell convention for Ctrl-C."""
+
+POLL_PERIOD = 0.05
+"""s, our choice: main-loop period (graph checks, process checks, progress)."""
+PROGRESS_PERIOD = 0.5
+"""s, our choice: progress-bar redraw period."""
+END_GRACE = 5.0
+"""s, our choice: after the trial time the plant has this long to exit by itself (end_time)."""
+STALL_TIMEOUT = 30.0
+"""s, our choice: lockstep trial aborted if sim time does not advance for this long."""
+PR_SET_PDEATHSIG = 1
+"""prctl option (linux/prctl.h): signal to the child when its parent dies."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Plan (ROS-free): what to start with which arguments
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class Plan:
+    """A resolved trial: mode, duration (s), the perturbation, bag dir and commands per node."""
+
+    stack: Stack
+    mode: str
+    duration: float
+    source: str
+    profile: str
+    bag_dir: Optional[Path]
+    log_dir: Path
+    commands: Dict[str, List[str]] = field(default_factory=dict)
+    wires: List[Wire] = field(default_factory=list)
+
+
+def substitute(value: Any, context: Mapping[str, Any]) -> Any:
+    """Replace ``${name}`` placeholders; a value that is exactly one placeholder keeps its type."""
+    if isinstance(value, list):
+        return [substitute(v, context) for v in value]
+    if not isinstance(value, str) or '${' not in value:
+        return value
+    for name, v in context.items():
+        if value == '${' + name + '}':
+            return v
+    out = value
+    for name, v in context.items():
+        out = out.replace('${' + name + '}', str(v))
+    if '${' in out:
+        raise StackError(f'parameter value {value!r}: unknown placeholder (known: '
+                         f'{", ".join(sorted(context))})')
+    return out
+
+
+def _param_text(v: Any) -> str:
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, list):
+        return '[' + ', '.join(_param_text(x) if not isinstance(x, str) else repr(x)
+                               for x in v) + ']'
+    return str(v)
+
+
+def node_parameters(spec: NodeSpec, mode: str, context: Mapping[str, Any]) -> Dict[str, Any]:
+    """The ``-p`` parameters of a node in a mode, placeholders substituted."""
+    return {k: substitute(v, context) for k, v in spec.parameters_for(mode).items()}
+
+
+def node_command(spec: NodeSpec, mode: str, context: Mapping[str, Any],
+                 extra: Mapping[str, Any] = ()) -> List[str]:
+    """``python -m module --ros-args -r __node:=name [--params-file f] -p k:=v ...``."""
+    cmd = [sys.executable, '-m', spec.module, '--ros-args', '-r', f'__node:={spec.node_name}']
+    if spec.params_file is not None:
+        cmd += ['--params-file', str(spec.params_file)]
+    params = node_parameters(spec, mode, context)
+    params.update(dict(extra))
+    for k, v in params.items():
+        cmd += ['-p', f'{k}:={_param_text(v)}']
+    return cmd
+
+
+def make_plan(stack: Stack, mode: Optional[str] = None, duration: Optional[float] = None,
+              profile: Optional[str] = None, bag_dir: Optional[Path] = None,
+              perturbation_bag: Optional[Path] = None, record: Optional[bool] = None,
+              profile_duration: Optional[float] = None) -> Plan:
+    """Resolve mode, duration, perturbation and per-node commands of a trial."""
+    mode = mode or stack.mode
+    if perturbation_bag is not None:
+        source, spec = 'bag', str(perturbation_bag)
+    else:
+        source, spec = 'synth', profile or stack.profile
+    dur = duration or stack.duration or profile_duration
+    if dur is None or not dur > 0:
+        raise StackError(f'{stack.path}: no trial duration (give --duration, stack.duration '
+                         'or a profile with a length)')
+    record = stack.record if record is None else record
+    if record and bag_dir is None:
+        stamp = datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')
+        bag_dir = stack.output_dir / f'{stamp}_{mode}'
+    plan = Plan(stack=stack, mode=mode, duration=float(dur), source=source, profile=spec,
+                bag_dir=Path(bag_dir) if record else None,
+                log_dir=(Path(f'{bag_dir}_logs') if record else
+                         stack.output_dir / 'logs'))
+    context = {'duration': plan.duration, 'profile': spec, 'source': source, 'mode': mode,
+               'bag_dir': str(plan.bag_dir or '')}
+    for key, ns in stack.nodes.items():
+        if key == RECORDER:
+            if not record:
+                continue
+            extra: Dict[str, Any] = {'output': str(plan.bag_dir)}
+            if stack.record_topics:
+                extra['topics'] = list(stack.record_topics)
+            extra.update({k: substitute(v, context) for k, v in
+                          stack.record_parameters.items()})
+            plan.commands[key] = node_command(ns, mode, context, extra)
+        else:
+            plan.commands[key] = node_command(ns, mode, context)
+    present = dict(stack.nodes)
+    if not record:
+        present.pop(RECORDER, None)
+    plan.wires = [w for w in stack.wires_for(mode) if w.publisher in plan.commands]
+    for w in plan.wires:
+        w.subscribers = [s for s in w.subscribers if s in plan.commands]
+    return plan
+
+
+def check_perturbation(source: str, spec: str) -> float:
+    """Load the perturbation as the player will; return its length (s).
+
+    Raises:
+        StackError: the player's ProfileError text (names the file and line/field).
+    """
+    from perturbation_player.signals import load_source, ProfileError
+    try:
+        return float(load_source(source, spec).duration)
+    except (ProfileError, OSError) as exc:
+        raise StackError(f'perturbation ({source}): {exc}') from exc
+
+
+def progress_line(label: str, t: float, total: float, width: int = 30,
+                  note: str = '') -> str:
+    """``label  1.20/3.00 s [#########.....]  40%  note`` (t, total in s)."""
+    frac = 0.0 if total <= 0 else min(max(t / total, 0.0), 1.0)
+    filled = int(round(frac * width))
+    return (f'{label} {t:7.2f}/{total:.2f} s [{"#" * filled}{"." * (width - filled)}] '
+            f'{100 * frac:3.0f}%  {note}')
+
+
+def diagnostic_numbers(values: Mapping[str, str]) -> Dict[str, float]:
+    """Numeric values of a DiagnosticStatus (key -> float), non-numbers skipped."""
+    out = {}
+    for k, v in values.items():
+        try:
+            out[k] = float(v)
+        except (TypeError, ValueError):
+            continue
+    return out
+
+
+def pick(numbers: Mapping[str, float], *words: str) -> Optional[float]:
+    """The first value whose key contains every word (case-insensitive), or None."""
+    for k, v in numbers.items():
+        if all(w in k.lower() for w in words):
+            return v
+    return None
+
+
+# ---------------------------------------------------------------------------------------------
+# Processes
+# ---------------------------------------------------------------------------------------------
+
+def _die_with_parent() -> None:
+    """preexec_fn: SIGTERM this child when the launcher dies (no orphans after kill -9)."""
+    import ctypes
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+@dataclass
+class Proc:
+    """A started node process and its log file."""
+
+    key: str
+    popen: subprocess.Popen
+    log: Path
+    exited_at: Optional[float] = None
+    stopped_by_us: bool = False
+    signal_needed: str = ''
+
+
+def start(key: str, cmd: Sequence[str], env: Mapping[str, str], log_dir: Path) -> Proc:
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log = log_dir / f'{key}.log'
+    out = open(log, 'wb')
+    try:
+        p = subprocess.Popen(list(cmd), env=dict(env), stdout=out, stderr=subprocess.STDOUT,
+                             start_new_session=True, preexec_fn=_die_with_parent)
+    finally:
+        out.close()
+    return Proc(key, p, log)
+
+
+def stop(proc: Proc, timeout: float) -> int:
+    """SIGINT, then SIGTERM, then SIGKILL the process group; return the exit code."""
+    for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0),
+                      (signal.SIGKILL, 3.0)):
+        if proc.popen.poll() is not None:
+            break
+        proc.stopped_by_us = True
+        proc.signal_needed = sig.name
+        try:
+            os.killpg(proc.popen.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.popen.wait(wait)
+        except subprocess.TimeoutExpired:
+            continue
+    code = proc.popen.wait()
+    # the group may hold children of the node; make sure none survives
+    try:
+        os.killpg(proc.popen.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    return code
+
+
+def tail(path: Path, lines: int = 8) -> str:
+    try:
+        text = path.read_text(errors='replace').rstrip().splitlines()
+    except OSError:
+        return ''
+    return '\n'.join('    ' + line for line in text[-lines:])
+
+
+def shm_segments() -> set:
+    """Fast DDS shared-memory files in /dev/shm (fastrtps_*, sem.fastrtps_*)."""
+    try:
+        return {p for p in os.listdir('/dev/shm') if 'fastrtps' in p or 'fastdds' in p}
+    except OSError:
+        return set()
+
+
+# ---------------------------------------------------------------------------------------------
+# The trial
+# ---------------------------------------------------------------------------------------------
+
+class Trial:
+    """Start, watch and stop the node processes of a plan (uses rclpy for the graph)."""
+
+    def __init__(self, plan: Plan, progress: bool = True) -> None:
+        self.plan = plan
+        self.progress = progress
+        self.procs: Dict[str, Proc] = {}
+        self.stop_requested = ''
+        self.sim_ns: Optional[int] = None
+        self.diag: Dict[str, Dict[str, float]] = {}
+        self.failures: List[str] = []
+
+    def _request_stop(self, signum, _frame) -> None:
+        self.stop_requested = signal.Signals(signum).name
+
+    def env(self) -> Dict[str, str]:
+        env = dict(os.environ)
+        env.update(self.plan.stack.environment)
+        env['PYTHONUNBUFFERED'] = '1'
+        return env
+
+    def run(self) -> int:
+        import rclpy
+        from rclpy.signals import SignalHandlerOptions
+        env = self.env()
+        os.environ.update(self.plan.stack.environment)
+        old = {s: signal.signal(s, self._request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        shm_before = shm_segments()
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        node = None
+        code = EXIT_OK
+        t_start = time.monotonic()
+        t_run = None
+        try:
+            node = self._make_node()
+            for key, cmd in self.plan.commands.items():
+                self.procs[key] = start(key, cmd, env, self.plan.log_dir)
+            print(f'[trial] {self.plan.mode}: {len(self.procs)} nodes started '
+                  f'(logs in {self.plan.log_dir})', flush=True)
+            if not self._wait_matched(node):
+                code = EXIT_NODE_FAILED
+            else:
+                t_run = time.monotonic()
+                print(f'[trial] all {len(self.plan.wires)} topics matched after '
+                      f'{t_run - t_start:.1f} s; running {self.plan.duration:g} s', flush=True)
+                code = self._run_trial(node, t_run)
+        finally:
+            t_end = time.monotonic()
+            self._stop_all()
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+            for s, h in old.items():
+                signal.signal(s, h)
+        leaked = shm_segments() - shm_before
+        code = self._summary(code, t_run, t_end, leaked)
+        return code
+
+    def _make_node(self):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        node = Node(f'_launch_trial_{os.getpid()}', enable_rosout=False,
+                    start_parameter_services=False)
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+        def on_clock(msg) -> None:
+            self.sim_ns = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
+
+        def on_diag(msg) -> None:
+            for st in msg.status:
+                self.diag[st.name] = diagnostic_numbers({kv.key: kv.value for kv in st.values})
+
+        if self.plan.mode == 'lockstep':
+            node.create_subscription(Clock, '/clock', on_clock, reliable)
+        node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, reliable)
+        return node
+
+    def _dead(self) -> List[Proc]:
+        out = []
+        for p in self.procs.values():
+            if p.popen.poll() is not None:
+                if p.exited_at is None:
+                    p.exited_at = time.monotonic()
+                out.append(p)
+        return out
+
+    def _wire_problem(self, node, w: Wire) -> Optional[str]:
+        from rclpy.qos import QoSCompatibility, qos_check_compatible
+        nodes = self.plan.stack.nodes
+        pubs = [i for i in node.get_publishers_info_by_topic(w.topic)
+                if i.node_name == nodes[w.publisher].node_name]
+        if not pubs:
+            return f'topic {w.topic}: no publisher from {w.publisher} ' \
+                   f'(node {nodes[w.publisher].node_name})'
+        subs = node.get_subscriptions_info_by_topic(w.topic)
+        for s in w.subscribers:
+            mine = [i for i in subs if i.node_name == nodes[s].node_name]
+            if not mine:
+                return f'topic {w.topic}: subscriber {s} (node {nodes[s].node_name}) ' \
+                       f'not matched'
+            ok = [qos_check_compatible(pubs[0].qos_profile, i.qos_profile)[0]
+                  != QoSCompatibility.ERROR for i in mine]
+            if not any(ok):
+                return f'topic {w.topic}: {s} subscribes with QoS incompatible with ' \
+                       f'{w.publisher}'
+        return None
+
+    def _wait_matched(self, node) -> bool:
+        import rclpy
+        deadline = time.monotonic() + self.plan.stack.startup_timeout
+        problem: Optional[str] = 'not checked yet'
+        while True:
+            rclpy.spin_once(node, timeout_sec=POLL_PERIOD)
+            dead = self._dead()
+            if dead:
+                for p in dead:
+                    self.failures.append(f'{p.key} exited with code {p.popen.returncode} '
+                                         'during start-up')
+                return False
+            if self.stop_requested:
+                self.failures.append(f'{self.stop_requested} during start-up')
+                return False
+            problems = [m for m in (self._wire_problem(node, w) for w in self.plan.wires) if m]
+            if not problems:
+                return True
+            problem = problems[0]
+            if time.monotonic() > deadline:
+                self.failures.append(f'start-up timeout ({self.plan.stack.startup_timeout:g} '
+                                     f's): {problem}')
+                for m in problems[1:]:
+                    self.failures.append(f'  also: {m}')
+                return False
+
+    def _sim_time(self, t_run: float) -> float:
+        if self.plan.mode == 'lockstep':
+            return 0.0 if self.sim_ns is None else self.sim_ns / 1e9
+        return time.monotonic() - t_run
+
+    def _run_trial(self, node, t_run: float) -> int:
+        import rclpy
+        total = self.plan.duration
+        last_draw = 0.0
+        last_sim, last_change = -1.0, time.monotonic()
+        plant = 'plant' if 'plant' in self.procs else None
+        end_seen: Optional[float] = None
+        while True:
+            rclpy.spin_once(node, timeout_sec=POLL_PERIOD)
+            now = time.monotonic()
+            t = self._sim_time(t_run)
+            if t != last_sim:
+                last_sim, last_change = t, now
+            if self.progress and now - last_draw >= PROGRESS_PERIOD:
+                last_draw = now
+                speed = t / (now - t_run) if now > t_run else 0.0
+                sys.stderr.write('\r' + progress_line(f'[trial] {self.plan.mode}', t, total,
+                                                      note=f'x{speed:.2f} real time'))
+                sys.stderr.flush()
+            if self.stop_requested:
+                self.failures.append(f'stopped by {self.stop_requested}')
+                return EXIT_INTERRUPTED
+            for p in self._dead():
+                if p.key == plant and p.popen.returncode == 0 and t >= 0.9 * total:
+                    return EXIT_OK  # the plant ended the trial at end_time
+                self.failures.append(f'{p.key} died (exit code {p.popen.returncode}) at '
+                                     f't = {t:.2f} s')
+                return EXIT_NODE_FAILED
+            if t >= total:
+                end_seen = end_seen or now
+                if plant is None or now - end_seen > END_GRACE:
+                    return EXIT_OK
+            if self.plan.mode == 'lockstep' and now - last_change > STALL_TIMEOUT:
+                self.failures.append(f'lockstep stalled: sim time stuck at {t:.3f} s for '
+                                     f'{STALL_TIMEOUT:g} s')
+                return EXIT_NODE_FAILED
+
+    def _stop_all(self) -> None:
+        if self.progress:
+            sys.stderr.write('\n')
+        order = [k for k in self.procs if k != RECORDER] + (
+            [RECORDER] if RECORDER in self.procs else [])
+        timeout = self.plan.stack.shutdown_timeout
+        for key in order:
+            stop(self.procs[key], timeout)
+
+    def _summary(self, code: int, t_run: Optional[float], t_end: float, leaked: set) -> int:
+        print('[trial] summary', flush=True)
+        for key, p in self.procs.items():
+            rc = p.popen.returncode
+            how = f' (needed {p.signal_needed})' if p.signal_needed not in ('', 'SIGINT') else ''
+            print(f'  node {key:<9} exit {rc}{how}')
+            if rc not in (0, None) and not (p.stopped_by_us and rc == -signal.SIGINT):
+                if not any(f.startswith(key) for f in self.failures):
+                    self.failures.append(f'{key} exited with code {rc}')
+                print(tail(p.log))
+        if t_run is not None:
+            wall = t_end - t_run
+            sim = self.sim_ns / 1e9 if self.sim_ns is not None else None
+            if self.plan.mode == 'lockstep' and sim:
+                print(f'  sim time {sim:.3f} s in {wall:.2f} s wall: speed-up x{sim / wall:.2f}')
+            else:
+                print(f'  wall time {wall:.2f} s')
+        for name, numbers in sorted(self.diag.items()):
+            ticks = pick(numbers, 'tick')
+            misses = pick(numbers, 'deadline')
+            if ticks is not None or misses is not None:
+                print(f'  {name}: ticks {ticks if ticks is not None else "?":>} '
+                      f'deadline misses {misses if misses is not None else "?"}')
+        if self.plan.bag_dir is not None:
+            self._bag_summary()
+        if leaked:
+            print(f'  WARNING: Fast DDS shared-memory files left: {sorted(leaked)}')
+        for f in self.failures:
+            print(f'[trial] FAILED: {f}', flush=True)
+        if self.failures and code == EXIT_OK:
+            code = EXIT_NODE_FAILED
+        print(f'[trial] exit {code}', flush=True)
+        return code
+
+    def _bag_summary(self) -> None:
+        d = self.plan.bag_dir
+        try:
+            if not (d / bag.METADATA_FILE).is_file():
+                print(f'  bag {d}: no metadata.yaml (recorder killed?): repairing')
+                bag.repair_bag(d)
+            s = bag.bag_summary(d)
+        except bag.BagError as exc:
+            self.failures.append(f'bag: {exc}')
+            return
+        print(f'  bag {d}: {s["messages"]} messages, {s["duration_ns"] / 1e9:.2f} s')
+        for name, type_name, count in s['topics']:
+            print(f'    {name:<26} {count:>7}  {type_name}')
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='launch_trial', description=__doc__.split('\n')[0])
+    p.add_argument('--stack', required=True, type=Path, help='stack YAML')
+    p.add_argument('--mode', choices=('realtime', 'lockstep'), help='override stack.mode')
+    p.add_argument('--duration', type=float, help='trial length (s)')
+    p.add_argument('--profile', help='perturbation profile (name or YAML path)')
+    p.add_argument('--bag-dir', type=Path, help='bag directory to create')
+    p.add_argument('--perturbation-bag', type=Path,
+                   help='take the trunk perturbation from this bag (player source: bag)')
+    p.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p.add_argument('--print-commands', action='store_true',
+                   help='print the node commands and exit')
+    return p
+
+
+def main(argv: Optional[List[str]] = None) -> None:
+    """Entry point ``launch_trial``."""
+    args = parser().parse_args(argv)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        print(f'launch_trial: --duration {args.duration}: must be > 0', file=sys.stderr)
+        sys.exit(EXIT_BAD_INPUT)
+    try:
+        stack = load_stack(args.stack)
+        source = 'bag' if args.perturbation_bag else 'synth'
+        spec = str(args.perturbation_bag) if args.perturbation_bag else (
+            args.profile or stack.profile)
+        length = check_perturbation(source, spec)
+        plan = make_plan(stack, args.mode, args.duration, args.profile, args.bag_dir,
+                         args.perturbation_bag, False if args.no_record else None, length)
+        if plan.bag_dir is not None and plan.bag_dir.exists() and any(plan.bag_dir.iterdir()):
+            raise StackError(f'--bag-dir {plan.bag_dir}: exists and is not empty')
+    except StackError as exc:
+        print(f'launch_trial: error: {exc}', file=sys.stderr, flush=True)
+        sys.exit(EXIT_BAD_INPUT)
+    if args.print_commands:
+        for key, cmd in plan.commands.items():
+            print(f'{key}: {" ".join(cmd)}')
+        sys.exit(EXIT_OK)
+    sys.exit(Trial(plan, progress=not args.no_progress).run())
+
+
+def trial_commands(stack_path: os.PathLike, mode: Optional[str] = None,
+                   duration: Optional[float] = None) -> Tuple[Plan, Dict[str, Dict[str, Any]]]:
+    """For trial.launch.py: the plan and each node's parameter dict (same as the CLI)."""
+    stack = load_stack(stack_path)
+    length = check_perturbation('synth', stack.profile)
+    plan = make_plan(stack, mode, duration, None, None, None, None, length)
+    context = {'duration': plan.duration, 'profile': plan.profile, 'source': plan.source,
+               'mode': plan.mode, 'bag_dir': str(plan.bag_dir or '')}
+    params = {k: node_parameters(ns, plan.mode, context) for k, ns in stack.nodes.items()}
+    if RECORDER in params and plan.bag_dir is not None:
+        params[RECORDER]['output'] = str(plan.bag_dir)
+        if stack.record_topics:
+            params[RECORDER]['topics'] = list(stack.record_topics)
+        params[RECORDER].update(stack.record_parameters)
+    return plan, params
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,287 @@
+"""Stack YAML: the launcher's description of a whole trial (ROS-free).
+
+Layout (``config/stack.yaml``; every key optional except ``nodes``)::
+
+    stack:
+      mode: realtime              # realtime | lockstep
+      duration: null              # s; null = the perturbation profile's length
+      profile: ap_0p3_2p0         # player profile (name in config/profiles or a path)
+      output_dir: runs            # bags go to <output_dir>/<UTC time>_<mode> unless --bag-dir
+      startup_timeout: 60.0       # s, for every subscription to match
+      shutdown_timeout: 10.0      # s per escalation step (SIGINT, SIGTERM, SIGKILL)
+      environment: {FASTDDS_BUILTIN_TRANSPORTS: UDPv4}   # for every node process
+      record: {enabled: true, topics: [/trunk/accel, ...], parameters: {flush_period: 1.0}}
+      nodes:                      # started in this order, each its own process group
+        plant:
+          module: headneck_plant.plant_node       # run as `python -m <module>`
+          node_name: headneck_plant               # the ROS node name (for the graph check)
+          params_file: plant.yaml                 # config file (config_path) or a path
+          package: headneck_plant                 # owner of params_file
+          parameters: {}                          # -p overrides for every mode
+          modes: {lockstep: {mode: lockstep, use_sim_time: true}, realtime: {...}}
+      wiring:                     # what must be matched before the trial runs
+        - {topic: /trunk/accel, publisher: player, subscribers: [plant, mpc, recorder]}
+        - {topic: /clock, publisher: plant, subscribers: [player, mpc], modes: [lockstep]}
+
+The recorder node is implicit (``headneck_lab.recorder_node``) when ``record.enabled``.
+Errors (:class:`StackError`) name the file and the field path (``stack.nodes.plant.module``).
+"""
+
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Optional
+
+import yaml
+
+MODES = ('realtime', 'lockstep')
+RECORDER = 'recorder'
+"""Key of the implicit recorder node in :attr:`Stack.nodes`."""
+
+
+class StackError(ValueError):
+    """A stack file is malformed; the message names the file and the field."""
+
+
+@dataclass
+class NodeSpec:
+    """One node process of the trial.
+
+    Attributes:
+        key: the name under ``nodes`` (player, plant, mpc, recorder).
+        module: Python module run as ``python -m module`` (its main() is the entry point).
+        node_name: ROS node name, passed as ``-r __node:=<node_name>``; the graph check looks
+            for it.
+        params_file: ROS params file path (resolved) or None.
+        parameters: ``-p`` overrides applied in every mode.
+        modes: extra ``-p`` overrides per mode.
+    """
+
+    key: str
+    module: str
+    node_name: str
+    params_file: Optional[Path] = None
+    parameters: Dict[str, Any] = field(default_factory=dict)
+    modes: Dict[str, Dict[str, Any]] = field(default_factory=dict)
+
+    def parameters_for(self, mode: str) -> Dict[str, Any]:
+        """Overrides of this node in ``mode`` (mode-specific ones win)."""
+        out = dict(self.parameters)
+        out.update(self.modes.get(mode, {}))
+        return out
+
+
+@dataclass
+class Wire:
+    """A topic that must be matched: the publisher node and every subscriber node present."""
+
+    topic: str
+    publisher: str
+    subscribers: List[str]
+    modes: List[str] = field(default_factory=lambda: list(MODES))
+
+
+@dataclass
+class Stack:
+    """A parsed stack file (units: s).
+
+    Attributes:
+        path: the file it came from.
+        mode: default mode (realtime | lockstep).
+        duration: trial length (s) or None (= profile length).
+        profile: perturbation profile spec for the player.
+        output_dir: parent of the default bag directory.
+        startup_timeout: deadline for the graph match (s).
+        shutdown_timeout: wait per escalation step when stopping (s).
+        environment: extra environment of every node process.
+        record: whether the recorder runs; record_topics, record_parameters its settings.
+        nodes: node specs by key, in start order.
+        wiring: the matches to wait for.
+    """
+
+    path: Path
+    mode: str = 'realtime'
+    duration: Optional[float] = None
+    profile: str = 'ap_0p3_2p0'
+    output_dir: Path = Path('runs')
+    startup_timeout: float = 60.0
+    shutdown_timeout: float = 10.0
+    environment: Dict[str, str] = field(default_factory=dict)
+    record: bool = True
+    record_topics: List[str] = field(default_factory=list)
+    record_parameters: Dict[str, Any] = field(default_factory=dict)
+    nodes: Dict[str, NodeSpec] = field(default_factory=dict)
+    wiring: List[Wire] = field(default_factory=list)
+
+    def wires_for(self, mode: str) -> List[Wire]:
+        """The wires of ``mode`` whose nodes all run (no recorder wires without recording)."""
+        present = set(self.nodes)
+        out = []
+        for w in self.wiring:
+            if mode not in w.modes or w.publisher not in present:
+                continue
+            subs = [s for s in w.subscribers if s in present]
+            if subs:
+                out.append(Wire(w.topic, w.publisher, subs, w.modes))
+        return out
+
+
+class _Fields:
+    """Typed access to a mapping with errors naming file and field path."""
+
+    def __init__(self, data: Any, where: str, path: str) -> None:
+        if not isinstance(data, Mapping):
+            raise StackError(f'{where}: {path}: expected a mapping, got {type(data).__name__}')
+        self.data, self.where, self.path = data, where, path
+        self.used: set = set()
+
+    def err(self, key: str, text: str) -> StackError:
+        return StackError(f'{self.where}: {self.path}.{key}: {text}')
+
+    def get(self, key: str, default: Any, kind: Any, *, low: Optional[float] = None,
+            choices: Optional[tuple] = None) -> Any:
+        self.used.add(key)
+        if key not in self.data or self.data[key] is None:
+            return default
+        v = self.data[key]
+        if kind is float:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise self.err(key, f'expected a number, got {v!r}')
+            v = float(v)
+            if low is not None and not v > low:
+                raise self.err(key, f'{v} must be > {low}')
+        elif kind is str:
+            if not isinstance(v, str) or not v:
+                raise self.err(key, f'expected a non-empty string, got {v!r}')
+            if choices and v not in choices:
+                raise self.err(key, f'{v!r} is not one of {", ".join(choices)}')
+        elif kind is bool:
+            if not isinstance(v, bool):
+                raise self.err(key, f'expected true or false, got {v!r}')
+        elif kind is list:
+            if not isinstance(v, list):
+                raise self.err(key, f'expected a list, got {v!r}')
+        elif kind is dict:
+            if not isinstance(v, Mapping):
+                raise self.err(key, f'expected a mapping, got {v!r}')
+            v = dict(v)
+        return v
+
+    def sub(self, key: str) -> '_Fields':
+        self.used.add(key)
+        return _Fields(self.data.get(key) or {}, self.where, f'{self.path}.{key}')
+
+    def check_unknown(self) -> None:
+        extra = sorted(set(self.data) - self.used)
+        if extra:
+            raise StackError(f'{self.where}: {self.path}: unknown field(s) {extra}')
+
+
+def _resolve_params_file(spec: str, package: str, base: Path, where: str) -> Path:
+    """A params file: absolute/relative path if it exists, else a config file of package."""
+    p = Path(os.path.expandvars(spec))
+    for cand in (p, base / p):
+        if cand.is_file():
+            return cand.resolve()
+    from headneck_plant.resources import config_path
+    try:
+        return config_path(spec, package)
+    except FileNotFoundError as exc:
+        raise StackError(f'{where}: params_file {spec!r}: {exc}') from exc
+
+
+def _scalar_params(f: _Fields, key: str) -> Dict[str, Any]:
+    params = f.get(key, {}, dict)
+    for k, v in params.items():
+        if not isinstance(k, str) or not (isinstance(v, (bool, int, float, str)) or (
+                isinstance(v, list) and all(isinstance(x, (bool, int, float, str))
+                                            for x in v))):
+            raise f.err(f'{key}.{k}', f'expected a scalar or a list of scalars, got {v!r}')
+    return params
+
+
+def load_stack(path: os.PathLike) -> Stack:
+    """Parse and check a stack file; StackError naming the file and field on any problem."""
+    path = Path(path)
+    where = str(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise StackError(f'{where}: cannot read ({exc.strerror})') from exc
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        line = f' line {mark.line + 1}' if mark is not None else ''
+        raise StackError(f'{where}:{line}: not valid YAML ({exc})') from exc
+    top = _Fields(raw, where, '<file>')
+    f = top.sub('stack')
+    top.check_unknown()
+    st = Stack(path=path)
+    st.mode = f.get('mode', st.mode, str, choices=MODES)
+    st.duration = f.get('duration', None, float, low=0.0)
+    st.profile = f.get('profile', st.profile, str)
+    st.output_dir = Path(f.get('output_dir', str(st.output_dir), str))
+    st.startup_timeout = f.get('startup_timeout', st.startup_timeout, float, low=0.0)
+    st.shutdown_timeout = f.get('shutdown_timeout', st.shutdown_timeout, float, low=0.0)
+    env = f.get('environment', {}, dict)
+    st.environment = {str(k): str(v) for k, v in env.items()}
+    rec = f.sub('record')
+    st.record = rec.get('enabled', True, bool)
+    st.record_topics = rec.get('topics', [], list)
+    for i, t in enumerate(st.record_topics):
+        if not isinstance(t, str) or not t.startswith('/'):
+            raise rec.err(f'topics[{i}]', f'expected an absolute topic name, got {t!r}')
+    st.record_parameters = _scalar_params(rec, 'parameters')
+    rec.check_unknown()
+    nodes = f.sub('nodes')
+    if not nodes.data:
+        raise f.err('nodes', 'at least one node is required')
+    for key in nodes.data:
+        n = nodes.sub(str(key))
+        if key == RECORDER:
+            raise nodes.err(key, 'the recorder is configured under stack.record')
+        module = n.get('module', None, str)
+        if module is None:
+            raise n.err('module', 'required (python module with the node main())')
+        package = n.get('package', module.split('.')[0], str)
+        pf = n.get('params_file', None, str)
+        spec = NodeSpec(key=str(key), module=module,
+                        node_name=n.get('node_name', str(key), str),
+                        params_file=(_resolve_params_file(pf, package, path.parent,
+                                                          f'{where}: {n.path}')
+                                     if pf else None),
+                        parameters=_scalar_params(n, 'parameters'))
+        modes = n.sub('modes')
+        for m in modes.data:
+            if m not in MODES:
+                raise modes.err(m, f'unknown mode (one of {", ".join(MODES)})')
+            spec.modes[m] = _scalar_params(modes, m)
+        modes.check_unknown()
+        n.check_unknown()
+        st.nodes[spec.key] = spec
+    nodes.check_unknown()
+    if st.record:
+        # first in start order: it subscribes before any publisher exists (no tick missed)
+        rec_spec = NodeSpec(key=RECORDER, module='headneck_lab.recorder_node',
+                            node_name='recorder', modes={'lockstep': {'use_sim_time': True}})
+        st.nodes = {RECORDER: rec_spec, **st.nodes}
+    wiring = f.get('wiring', [], list)
+    known = set(st.nodes) | {RECORDER}
+    for i, w in enumerate(wiring):
+        wf = _Fields(w, where, f'stack.wiring[{i}]')
+        topic = wf.get('topic', None, str)
+        if topic is None or not topic.startswith('/'):
+            raise wf.err('topic', f'expected an absolute topic name, got {topic!r}')
+        pub = wf.get('publisher', None, str)
+        subs = wf.get('subscribers', [], list)
+        modes_ = wf.get('modes', list(MODES), list)
+        for name in [pub] + subs:
+            if name not in known:
+                raise wf.err('publisher/subscribers', f'{name!r} is not a node of the stack '
+                             f'({sorted(known)})')
+        for m in modes_:
+            if m not in MODES:
+                raise wf.err('modes', f'{m!r} is not one of {", ".join(MODES)}')
+        wf.check_unknown()
+        st.wiring.append(Wire(topic, pub, [str(s) for s in subs], [str(m) for m in modes_]))
+    f.check_unknown()
+    return st
