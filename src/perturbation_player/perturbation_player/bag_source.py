@@ -11,7 +11,8 @@ from pathlib import Path
 from typing import List, Optional, Tuple, Union
 
 from mcap.exceptions import McapError
-from mcap_ros2.reader import read_ros2_messages
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 import yaml
 
@@ -59,11 +60,13 @@ def read_accel(path: Union[str, Path], topic: str = '/trunk/accel'
     for file in bag_files(path):
         try:
             with open(file, 'rb') as fh:
-                for i, m in enumerate(read_ros2_messages(fh, topics=[topic])):
-                    if m.schema.name != ACCEL_TYPE:
-                        raise ProfileError(f'{file}: topic {topic}: type {m.schema.name}, '
+                reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+                decoded = reader.iter_decoded_messages(topics=[topic], log_time_order=True)
+                for i, (schema, _, _, msg) in enumerate(decoded):
+                    if schema is None or schema.name != ACCEL_TYPE:
+                        name = schema.name if schema is not None else 'no schema'
+                        raise ProfileError(f'{file}: topic {topic}: type {name}, '
                                            f'expected {ACCEL_TYPE}')
-                    msg = m.ros_msg
                     if msg.header.frame_id not in ACCEPTED_FRAMES:
                         raise ProfileError(f'{file}: topic {topic}: message {i}: frame_id '
                                            f'{msg.header.frame_id!r}, expected world')

@@ -162,30 +162,45 @@ class _Fields:
                                f'{", ".join(map(str, extra))}')
 
 
-def raised_cosine_window(tau: np.ndarray, fade: float, total: float
-                         ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+FADE_SHAPES = ('raised_cosine', 'smooth')
+"""Fade shapes: ``raised_cosine`` w = (1 - cos(pi s)) / 2; ``smooth`` w = s - sin(2 pi s) /
+(2 pi), whose rate is a raised cosine (w, w', w'' all continuous at the ends: no acceleration
+step when the fade starts); s = tau / fade in [0, 1]."""
+
+
+def fade_window(tau: np.ndarray, fade: float, total: float, shape: str = 'raised_cosine'
+                ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Window w(tau) and its first two derivatives (1/s, 1/s^2) for 0 <= tau <= total.
 
-    w rises as 0.5 (1 - cos(pi tau / fade)) over [0, fade], is 1 in between and falls
-    symmetrically over [total - fade, total]; ``fade = 0`` gives w = 1 everywhere.
+    w rises from 0 to 1 over [0, fade] (shape from FADE_SHAPES), is 1 in between and falls
+    symmetrically over [total - fade, total]; ``fade = 0`` gives w = 1 everywhere. With the
+    raised cosine, w'' = (pi / fade)^2 / 2 at the ends, so a windowed displacement x has an
+    acceleration step w''(0) x(0) at the start and end of the fade.
     """
     w = np.ones_like(tau)
     dw = np.zeros_like(tau)
     ddw = np.zeros_like(tau)
     if fade > 0.0:
-        c = math.pi / fade
-        for mask, s, sign in (((tau < fade), tau, 1.0),
+        for mask, u, sign in (((tau < fade), tau, 1.0),
                               ((tau > total - fade), total - tau, -1.0)):
             if np.any(mask):
-                x = c * s[mask]
-                w[mask] = 0.5 * (1.0 - np.cos(x))
-                dw[mask] = sign * 0.5 * c * np.sin(x)
-                ddw[mask] = 0.5 * c * c * np.cos(x)
+                s = u[mask] / fade
+                if shape == 'raised_cosine':
+                    c = math.pi
+                    w[mask] = 0.5 * (1.0 - np.cos(c * s))
+                    dw[mask] = sign * 0.5 * c * np.sin(c * s) / fade
+                    ddw[mask] = 0.5 * c * c * np.cos(c * s) / fade ** 2
+                else:
+                    c = 2.0 * math.pi
+                    w[mask] = s - np.sin(c * s) / c
+                    dw[mask] = sign * (1.0 - np.cos(c * s)) / fade
+                    ddw[mask] = c * np.sin(c * s) / fade ** 2
     return w, dw, ddw
 
 
 def _windowed_sum_of_cosines(freqs: np.ndarray, disp_amps: np.ndarray, phases: np.ndarray,
-                             fade: float, total: float) -> Callable[[np.ndarray], np.ndarray]:
+                             fade: float, total: float, shape: str
+                             ) -> Callable[[np.ndarray], np.ndarray]:
     """Acceleration of x(tau) = w(tau) sum_k A_k cos(2 pi f_k tau + phi_k) (exact derivative)."""
     omega = 2.0 * math.pi * freqs
 
@@ -198,7 +213,7 @@ def _windowed_sum_of_cosines(freqs: np.ndarray, disp_amps: np.ndarray, phases: n
             x = disp_amps @ cos_a
             v = -(disp_amps * omega) @ sin_a
             a = -(disp_amps * omega ** 2) @ cos_a
-            w, dw, ddw = raised_cosine_window(tc, fade, total)
+            w, dw, ddw = fade_window(tc, fade, total, shape)
             out[i:i + _EVAL_CHUNK] = ddw * x + 2.0 * dw * v + w * a
         return out
 
@@ -270,9 +285,10 @@ def _build_multisine(f: _Fields, n_periods_override: Optional[int]) -> Component
     """Periodic multisine on harmonics of 1/period.
 
     Fields: channel; f_min, f_max (Hz, band edges, inclusive); period (s); n_periods (whole
-    periods kept intact between the fades); fade (s, raised cosine on the displacement at
-    each end, default 0); start (s, default 0); line_step (every line_step-th harmonic from
-    the first in band, default 1 = every line); spectrum (one of SPECTRA, default
+    periods kept intact between the fades); fade (s, fade of the displacement at each end,
+    default 0); fade_shape (one of FADE_SHAPES, default raised_cosine); start (s, default
+    0); line_step (every line_step-th harmonic from the first in band, default 1 = every
+    line); spectrum (one of SPECTRA, default
     flat_acceleration); rms (RMS of the steady signal, in units of ``rms_of``); rms_of (one
     of QUANTITIES, default acceleration: m/s^2 or rad/s^2; velocity m/s or rad/s;
     displacement m or rad); phases (schroeder or random, default schroeder); seed (int,
@@ -288,6 +304,7 @@ def _build_multisine(f: _Fields, n_periods_override: Optional[int]) -> Component
     if n_periods_override is not None:
         n_periods = int(n_periods_override)
     fade = f.get('fade', 0.0, low=0.0)
+    fade_shape = f.get('fade_shape', 'raised_cosine', kind=str, choices=FADE_SHAPES)
     start = f.get('start', 0.0, low=0.0)
     line_step = f.get('line_step', 1, kind=int, low=1)
     spectrum = f.get('spectrum', 'flat_acceleration', kind=str, choices=SPECTRA)
@@ -324,7 +341,7 @@ def _build_multisine(f: _Fields, n_periods_override: Optional[int]) -> Component
     # The cosine sum of the acceleration is -w^2 A cos(.): same phases, sign flipped; the crest
     # factor is unchanged by the sign.
     total = 2.0 * fade + n_periods * period
-    func = _windowed_sum_of_cosines(freqs, disp_amps, phases, fade, total)
+    func = _windowed_sum_of_cosines(freqs, disp_amps, phases, fade, total, fade_shape)
     acc_rms = math.sqrt(0.5 * float(np.sum(acc_amps ** 2)))
     return Component('multisine', channel, start, start + total, func, freqs, period,
                      (start + fade, start + fade + n_periods * period), cf, acc_rms)
@@ -656,8 +673,8 @@ def uniform_rate(t: np.ndarray, where: str, label: Callable[[int], str]) -> floa
     bad = np.nonzero(steps <= 0.0)[0]
     if bad.size:
         i = int(bad[0]) + 1
-        raise ProfileError(f'{where}: {label(i)}: time {t[i]!r} s does not increase '
-                           f'(previous {t[i - 1]!r} s)')
+        raise ProfileError(f'{where}: {label(i)}: time {float(t[i]):.9g} s does not increase '
+                           f'(previous {float(t[i - 1]):.9g} s)')
     step = float(np.median(steps))
     bad = np.nonzero(np.abs(steps - step) > 1e-6 + 1e-4 * step)[0]
     if bad.size:

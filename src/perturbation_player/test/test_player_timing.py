@@ -1,0 +1,68 @@
+"""Pure tests of perturbation_player.timing: sample cursor end behaviours, real-time tick
+indices / missed ticks / jitter, lockstep gate (once per tick, in order)."""
+
+import numpy as np
+import pytest
+
+from perturbation_player.timing import LockstepGate, RealtimeTicker, SampleCursor
+
+
+def _samples(n=4):
+    return np.arange(n * 6, dtype=float).reshape(n, 6) + 1.0
+
+
+@pytest.mark.parametrize('at_end,expected', [('zeros', [0.0, 0.0]), ('hold', [19.0, 19.0]),
+                                             ('loop', [1.0, 7.0])])
+def test_cursor_end_behaviour(at_end, expected):
+    c = SampleCursor(_samples(), at_end)
+    assert np.all(c.value(-1) == 0.0)
+    np.testing.assert_array_equal(c.value(2), _samples()[2])
+    assert not c.finished(3) and c.finished(4)
+    assert [c.value(4)[0], c.value(5)[0]] == expected
+    assert c.pass_index(3) == 0 and c.pass_index(4) == 1 and c.pass_index(9) == 2
+
+
+def test_cursor_rejects_bad_input():
+    with pytest.raises(ValueError, match='at_end'):
+        SampleCursor(_samples(), 'rewind')
+    with pytest.raises(ValueError, match=r'shape \(n, 6\)'):
+        SampleCursor(np.zeros((3, 5)))
+
+
+def test_realtime_ticker_indices_missed_and_jitter():
+    r = RealtimeTicker(200.0)
+    with pytest.raises(RuntimeError):
+        r.tick(0.0)
+    r.start(10.0)
+    # On time, slightly early, slightly late: consecutive ticks.
+    assert [r.tick(10.0), r.tick(10.0049), r.tick(10.0102)] == [0, 1, 2]
+    assert r.stats.missed == 0
+    assert r.stats.jitter_max == pytest.approx(0.0002, abs=1e-9)
+    # A 3-tick stall: the next callback publishes the current tick, skipping 3 and 4.
+    assert r.tick(10.0251) == 5
+    assert r.stats.missed == 2
+    # An early burst after the stall does not repeat or run ahead of k + 1.
+    assert r.tick(10.0252) == 6
+    assert r.stats.published == 5
+    rate, rms, mx = r.stats.window_report(10.0252 + 0.0001)
+    assert rate == pytest.approx(5 / 0.0253, rel=1e-9)
+    assert mx == pytest.approx(0.0048, abs=1e-9)     # tick 6 at 10.0252 is 4.8 ms early
+    assert rms > 0.0
+    assert r.stats.window_ticks == 0 and r.stats.published == 5
+
+
+def test_lockstep_gate_once_in_order():
+    g = LockstepGate(dt_ns=5_000_000, t0_ns=1_000_000_000)
+    assert g.accept(1_000_000_000).k == 0
+    assert g.accept(1_005_000_000).k == 1
+    dup = g.accept(1_005_000_000)
+    assert dup.k is None and dup.reason == 'duplicate'
+    back = g.accept(1_000_000_000)
+    assert back.k is None and back.reason == 'backwards'
+    assert g.accept(1_015_000_000).k == 3      # a skipped tick is fine (the plant decides)
+    off = g.accept(1_017_000_000)
+    assert off.k == 3 and not off.on_grid      # nearest tick, counted
+    assert g.accept(995_000_000).reason == 'backwards'
+    assert (g.duplicates, g.backwards, g.off_grid) == (1, 2, 1)
+    early = LockstepGate(dt_ns=5_000_000, t0_ns=1_000_000_000).accept(990_000_000)
+    assert early.k == -2                       # before the start: the cursor gives zeros
