@@ -37,7 +37,7 @@ from typing import Deque, Dict, List, Optional, Sequence, Tuple
 import casadi as ca
 import numpy as np
 
-from headneck_plant.codegen import compile_functions, load_compiled
+from headneck_plant.codegen import compile_functions, DEFAULT_CFLAGS, load_compiled
 from headneck_plant.conventions import (
     JOINT_NAMES, N_PERTURBATION, N_Q, N_STATE, STATE_Q, STATE_QD)
 from headneck_plant.dynamics import Dynamics
@@ -58,13 +58,18 @@ REJECT_REASONS: Tuple[str, ...] = (
 
 BACKENDS: Tuple[str, ...] = ('casadi', 'compiled')
 """casadi: the SX virtual machine (bit-identical to PlantIntegrator.step); compiled: the same
-function generated to C and compiled (headneck_plant.codegen), identical to round-off and about
-25x faster per tick (measured: 6 us vs 150 us median, see the report of issue 2)."""
+function generated to C and compiled (headneck_plant.codegen, COMPILED_CFLAGS), also
+bit-identical and ~25x faster per step (measured 6 us vs 150 us median for the bare step)."""
 
 _STATE_NAMES: Tuple[str, ...] = (
     *(f'{n} position' for n in JOINT_NAMES), *(f'{n} velocity' for n in JOINT_NAMES),
     'trunk p_x', 'trunk p_y', 'trunk p_z', 'trunk v_x', 'trunk v_y', 'trunk v_z',
     'trunk roll', 'trunk pitch', 'trunk yaw', 'trunk w_x', 'trunk w_y', 'trunk w_z')
+
+
+COMPILED_CFLAGS: Tuple[str, ...] = (*DEFAULT_CFLAGS, '-ffp-contract=off')
+"""No fused multiply-add contraction: the C step then reproduces the SX virtual machine bit for
+bit (measured 0.0 difference over 400 closed-loop ticks; with FMA ~1e-16 per tick)."""
 
 
 class PlantLimitError(RuntimeError):
@@ -265,7 +270,7 @@ class PlantLoop:
                    'plant_step')
         functions = [step, self.dynamics.head, self.dynamics.points]
         if settings.backend == 'compiled':
-            lib = compile_functions('headneck_plant_loop', functions)
+            lib = compile_functions('headneck_plant_loop', functions, COMPILED_CFLAGS)
             functions = [load_compiled(lib, f.name()) for f in functions]
         self._step, self._head, self._points = (_Buffered(f) for f in functions)
         self._q_min = np.asarray(body.limits.q_min, dtype=float)

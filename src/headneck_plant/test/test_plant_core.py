@@ -309,14 +309,14 @@ def test_non_finite_state_stops(body, dyn):
 
 @pytest.mark.parametrize('backend, atol', [
     ('casadi', 0.0),      # the same SX function on the same VM: bit-identical
-    ('compiled', 1e-12),  # C from the same graph: -O3 differs by ~1e-16 per tick; in closed
-                          # loop (stable) it stays ~1e-16 (measured 3e-16 over 400 ticks)
+    ('compiled', 0.0),    # C compiled without FMA contraction (plant.COMPILED_CFLAGS)
 ])
 def test_zoh_equivalence_with_plant_integrator(body, dyn, backend, atol):
     """Closed loop (PD on each run's own state) vs the offline PlantIntegrator loop.
 
-    Open loop the inverted pendulum amplifies round-off ~8x per 25 ticks, so a replay of
-    recorded torques would only test the instability; the closed loop tests the plant.
+    Exact equality is required: the ZOH step must be the offline simulator's step. (Closed
+    loop rather than a torque replay so that a 1-ulp difference would not be hidden by, nor
+    blow up through, the open-loop instability: ~8x per 25 ticks.)
     """
     settings = PlantSettings(integrator=IntegratorSettings(0.005, 2), backend=backend)
     loop = PlantLoop(body, settings, x0=x0_tilted(), dynamics=dyn)

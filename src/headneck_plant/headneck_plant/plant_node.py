@@ -1,0 +1,504 @@
+"""Plant node: the head-neck double inverted pendulum as a ROS 2 node (wiring only).
+
+The math is in :mod:`headneck_plant.plant` (:class:`~headneck_plant.plant.PlantLoop`); this file
+declares parameters, QoS, topics and timing (docs/interfaces.md is the contract).
+
+Publishes (stamp t_k): ``/headneck/joint_states`` (JointState, frame ``trunk``; effort = the
+torque held over [t_{k-1}, t_k)), ``/trunk/odom`` (Odometry, ``world`` -> ``trunk``),
+``/headneck/head_pose`` (PoseStamped) and ``/headneck/head_twist`` (TwistStamped), both head
+relative to the trunk in frame ``trunk``, ``/headneck/markers`` (MarkerArray: two cylinders for
+the rods and the head spheroid, frame ``trunk``, at ``marker_rate``), ``/diagnostics`` and, in
+lockstep, ``/clock`` (the plant is the clock source; it does not use sim time itself).
+
+Subscribes: ``/headneck/torque_cmd`` (JointState, effort N m, stamp = the state answered) and
+``/trunk/accel`` (AccelStamped, world frame, m/s^2 and rad/s^2, stamp t_k).
+
+Modes:
+
+- ``realtime``: a 200 Hz steady-clock timer; each callback integrates x_{k-1} -> x_k with u_{k-1}
+  (the last command and a counted deadline miss if it is missing) and publishes x_k. Stamps are
+  t_k = t0 + k dt with t0 the ROS clock at start rounded up to a whole multiple of dt, so that
+  they are comparable with the real-time player's wall-clock stamps.
+- ``lockstep``: t_k = k dt. The node publishes /clock t_k and x_k, and advances once u_k and d_k
+  (stamps t_k) are held: subscription callbacks only validate and store, then trigger a guard
+  condition whose callback ticks. Tick 0 is published once the command (and perturbation)
+  publishers and a state subscriber are matched; a tick that makes no progress for
+  ``lockstep_resend_period`` is published again (same stamp) in case a first message was lost
+  to discovery.
+
+Bad input is rejected with a throttled warning naming the topic and the reason, counted in the
+diagnostics and never integrated. ``end_time`` reached: a summary is logged, exit code 0. A state
+beyond the joint limits or non-finite: an error names the joint, value and limit, an ERROR
+diagnostic is published, exit code 1. A bad parameter or body file: exit code 2.
+"""
+
+from dataclasses import replace
+import math
+import sys
+from typing import Any, Dict, List, Optional, Tuple
+
+from builtin_interfaces.msg import Duration as DurationMsg
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
+
+from headneck_plant.codegen import CodegenError
+from headneck_plant.conventions import N_Q, N_STATE, TRUNK_FRAME, WORLD_FRAME
+from headneck_plant.integrator import IntegratorSettings
+from headneck_plant.model import BodyConfigError, load_body
+from headneck_plant.node_common import (
+    CLOCK_QOS, DATA_QOS, diagnostic_array, diagnostic_status, DIAGNOSTICS_QOS,
+    joint_state_message, level_for, ns_to_stamp, stamp_to_ns, trunk_odometry_message)
+from headneck_plant.plant import (
+    COMMAND, INPUT_KINDS, PERTURBATION, PlantLimitError, PlantLoop, PlantSettings,
+    REJECT_REASONS, reorder_joints, TickStats)
+from headneck_plant.resources import config_path
+
+NODE_NAME = 'plant_node'
+MODES = ('realtime', 'lockstep')
+BACKENDS = ('auto', 'compiled', 'casadi')
+DEFAULT_BODY = 'body_50th_male.yaml'
+
+MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+"""Visual only: reliable so that RViz's default (reliable) subscription matches; depth 1, only
+the newest pose matters."""
+
+SPIN_TIMEOUT = 0.1
+"""s, our choice: how often main() re-checks the exit flag while idle."""
+WATCHDOG_PERIOD = 0.05
+"""s, our choice: lockstep start/resend check period (steady clock)."""
+FLUSH_TIMEOUT = 2.0
+"""s, our choice: at exit, wait at most this long for reliable subscribers to ack the last
+diagnostics and state."""
+THROTTLE = 1.0
+"""s: at most one warning per second per call site for rejected input."""
+
+EXIT_OK = 0
+EXIT_LIMIT = 1
+EXIT_CONFIG = 2
+
+
+def _descriptor(description: str, ptype: int, read_only: bool = True,
+                fmin: Optional[float] = None, fmax: Optional[float] = None,
+                imin: Optional[int] = None, imax: Optional[int] = None) -> ParameterDescriptor:
+    desc = ParameterDescriptor(description=description, type=ptype, read_only=read_only)
+    if fmin is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=fmin, to_value=fmax,
+                                                        step=0.0)]
+    if imin is not None:
+        desc.integer_range = [IntegerRange(from_value=imin, to_value=imax, step=1)]
+    return desc
+
+
+class PlantNode(Node):
+    """The plant node; see the module docstring.
+
+    Raises (when built): ValueError for a bad parameter value (named), BodyConfigError for a
+    bad body file, rclpy ParameterException for a wrong type or out-of-range value.
+    """
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.exit_code: Optional[int] = None
+        """None while running; 0 after end_time, 1 after a limit stop."""
+        self._declare()
+        self._reject_loggers: Dict[Tuple[str, str], Any] = {}  # rclpy loggers
+        body_file = self.body_file or str(config_path(DEFAULT_BODY))
+        body = load_body(body_file)
+        x0 = np.zeros(N_STATE)
+        x0[0:N_Q] = self.q0
+        self.lockstep = self.mode == 'lockstep'
+        dt_ns = int(round(self.dt * 1e9))
+        t0_ns = 0
+        if not self.lockstep:
+            now_ns = self.get_clock().now().nanoseconds
+            t0_ns = -(-now_ns // dt_ns) * dt_ns
+        settings = PlantSettings(
+            integrator=IntegratorSettings(self.dt, self.substeps), lockstep=self.lockstep,
+            require_perturbation=self.require_perturbation, max_torque=self.max_torque,
+            max_linear_accel=self.max_linear_accel, max_angular_accel=self.max_angular_accel,
+            perturbation_max_age=self.perturbation_max_age,
+            backend='casadi' if self.backend == 'casadi' else 'compiled', t0_ns=t0_ns)
+        try:
+            self.loop = PlantLoop(body, settings, x0=x0)
+        except CodegenError as exc:
+            if self.backend != 'auto':
+                raise
+            self.get_logger().warn(f'backend auto: compiling failed, using casadi ({exc})')
+            self.loop = PlantLoop(body, replace(settings, backend='casadi'), x0=x0)
+        self.end_tick = (math.ceil(self.end_time / self.dt - 1e-9) if self.end_time > 0.0
+                         else None)
+        self.marker_every = (max(1, round(1.0 / (self.marker_rate * self.dt)))
+                             if self.marker_rate > 0.0 else 0)
+
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.stats = TickStats(self.dt)
+        self.pub_joint = self.create_publisher(JointState, self.joint_states_topic, DATA_QOS)
+        self.pub_odom = self.create_publisher(Odometry, self.odom_topic, DATA_QOS)
+        self.pub_pose = self.create_publisher(PoseStamped, self.head_pose_topic, DATA_QOS)
+        self.pub_twist = self.create_publisher(TwistStamped, self.head_twist_topic, DATA_QOS)
+        self.pub_markers = self.create_publisher(MarkerArray, self.markers_topic, MARKER_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self.pub_clock = (self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
+                          if self.lockstep else None)
+        self.create_subscription(JointState, self.torque_cmd_topic, self._on_command, DATA_QOS)
+        self.create_subscription(AccelStamped, self.perturbation_topic, self._on_perturbation,
+                                 DATA_QOS)
+        self.started = False
+        self.state = 'waiting' if self.lockstep else 'running'
+        self._last_progress_ns = 0
+        self._resends = 0
+        self._start_ns = self.steady.now().nanoseconds
+        self._last_diag_misses = 0
+        self._last_diag_rejections = 0
+        self._guard = None
+        if self.lockstep:
+            self._guard = self.create_guard_condition(self._on_lockstep_tick)
+            self.create_timer(WATCHDOG_PERIOD, self._on_watchdog, clock=self.steady)
+        else:
+            self._timer = self.create_timer(self.dt, self._on_realtime_tick, clock=self.steady)
+        self.create_timer(1.0 / self.diagnostics_rate, self._on_diagnostics, clock=self.steady)
+        self.get_logger().info(
+            f'plant {self.mode}: body {body_file}, dt {self.dt} s x {self.substeps} RK4 '
+            f'substeps, backend {self.loop.settings.backend}, end_time '
+            f'{self.end_time if self.end_tick is not None else "none"} s, q0 {list(self.q0)}')
+
+    # -- parameters ----------------------------------------------------------------------------
+
+    def _declare(self) -> None:
+        s, d, i, b = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
+                      ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_BOOL)
+        p = self.declare_parameter
+        self.body_file = p('body_file', '', _descriptor(
+            f'body YAML file; empty = the installed {DEFAULT_BODY} '
+            '(headneck_plant.resources.config_path)', s)).value
+        self.dt = p('dt', 0.005, _descriptor(
+            's, tick length (paper: 0.005); a whole number of ns', d, fmin=1e-4, fmax=0.1)).value
+        self.substeps = p('substeps', 2, _descriptor(
+            'RK4 steps per tick', i, imin=1, imax=100)).value
+        self.mode = p('mode', 'realtime', _descriptor(
+            'realtime (200 Hz wall timer) or lockstep (publishes /clock, waits for u_k, d_k)',
+            s)).value
+        self.end_time = p('end_time', 0.0, _descriptor(
+            's of plant time after which the node logs a summary and exits 0; 0 = forever', d,
+            fmin=0.0, fmax=1e7)).value
+        self.q0 = list(p('q0', [0.0] * N_Q, _descriptor(
+            'rad, initial joint angles in JOINT_NAMES order (rates start at 0)',
+            ParameterType.PARAMETER_DOUBLE_ARRAY)).value)
+        self.max_torque = p('max_torque', 100.0, _descriptor(
+            'N m, per joint: larger commands are rejected (our choice, far above the MPC '
+            'bounds of +-20 N m)', d, fmin=1e-3, fmax=1e6)).value
+        self.max_linear_accel = p('max_linear_accel', 50.0, _descriptor(
+            'm/s^2, |a| above it is rejected (our choice, 5 g)', d, fmin=1e-3, fmax=1e6)).value
+        self.max_angular_accel = p('max_angular_accel', 100.0, _descriptor(
+            'rad/s^2, |alpha| above it is rejected (our choice)', d, fmin=1e-3,
+            fmax=1e6)).value
+        self.perturbation_max_age = p('perturbation_max_age', 0.05, _descriptor(
+            's, realtime: a perturbation older than t_k minus this is stale (our choice: 10 '
+            'ticks)', d, fmin=1e-4, fmax=10.0)).value
+        self.require_perturbation = p('require_perturbation', True, _descriptor(
+            'lockstep: wait for d_k as well (false: run without a player, d = latest or 0); '
+            'realtime: count perturbation misses', b)).value
+        self.backend = p('backend', 'auto', _descriptor(
+            'plant step: compiled (C, bit-identical to the SX step, ~25x faster), casadi (SX '
+            'virtual machine) or auto (compiled, casadi if no C compiler)', s)).value
+        self.marker_rate = p('marker_rate', 30.0, _descriptor(
+            'Hz, marker publication rate (rounded to a whole number of ticks); 0 = off', d,
+            fmin=0.0, fmax=1000.0)).value
+        self.diagnostics_rate = p('diagnostics_rate', 1.0, _descriptor(
+            'Hz, /diagnostics rate (steady clock)', d, fmin=0.01, fmax=100.0)).value
+        self.lockstep_resend_period = p('lockstep_resend_period', 1.0, _descriptor(
+            's (steady clock), lockstep: publish the current tick again after this long '
+            'without progress', d, fmin=0.01, fmax=60.0)).value
+        names = {}
+        for key, default in (('joint_states_topic', '/headneck/joint_states'),
+                             ('odom_topic', '/trunk/odom'),
+                             ('head_pose_topic', '/headneck/head_pose'),
+                             ('head_twist_topic', '/headneck/head_twist'),
+                             ('markers_topic', '/headneck/markers'),
+                             ('torque_cmd_topic', '/headneck/torque_cmd'),
+                             ('perturbation_topic', '/trunk/accel')):
+            names[key] = p(key, default, _descriptor(f'topic name (default {default})',
+                                                     s)).value
+            if not names[key]:
+                raise ValueError(f'parameter {key}: empty topic name')
+        self.__dict__.update(names)
+        for name, value, choices in (('mode', self.mode, MODES),
+                                     ('backend', self.backend, BACKENDS)):
+            if value not in choices:
+                raise ValueError(f'parameter {name}: {value!r} is not one of '
+                                 f'{", ".join(choices)}')
+        if len(self.q0) != N_Q or not all(math.isfinite(v) for v in self.q0):
+            raise ValueError(f'parameter q0: expected {N_Q} finite angles, got {self.q0}')
+        dt_ns = self.dt * 1e9
+        if abs(dt_ns - round(dt_ns)) > 1e-3:
+            raise ValueError(f'parameter dt: {self.dt} s is not a whole number of ns')
+
+    # -- inputs (validate, store, trigger; never compute) -----------------------------------
+
+    def _rejected(self, kind: str, topic: str, reason: str, detail: str) -> None:
+        # One child logger per input kind and reason: rclpy throttles per logger object and
+        # call site, so each (topic, reason) gets its own once-per-second warning.
+        key = (kind, reason)
+        if key not in self._reject_loggers:
+            self._reject_loggers[key] = self.get_logger().get_child(f'{kind}_{reason}')
+        self._reject_loggers[key].warn(f'{topic}: input rejected ({reason}): {detail}',
+                                       throttle_duration_sec=THROTTLE)
+
+    def _on_command(self, msg: JointState) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        try:
+            tau = reorder_joints(msg.name, msg.effort)
+        except ValueError as exc:
+            self.loop.reject(COMMAND, 'malformed')
+            self._rejected(COMMAND, self.torque_cmd_topic, 'malformed', f'name/effort: {exc}')
+            return
+        reason = self.loop.offer_command(stamp, tau)
+        if reason is not None:
+            self._rejected(COMMAND, self.torque_cmd_topic, reason,
+                           f'stamp {stamp} ns (tick {self.loop.stamp_ns()} ns), effort '
+                           f'{tau.tolist()}')
+        elif self._guard is not None:
+            self._guard.trigger()
+
+    def _on_perturbation(self, msg: AccelStamped) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        if msg.header.frame_id not in ('', WORLD_FRAME):
+            self.loop.reject(PERTURBATION, 'malformed')
+            self._rejected(PERTURBATION, self.perturbation_topic, 'malformed',
+                           f'header.frame_id {msg.header.frame_id!r}, expected {WORLD_FRAME!r}')
+            return
+        lin, ang = msg.accel.linear, msg.accel.angular
+        d = (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
+        reason = self.loop.offer_perturbation(stamp, d)
+        if reason is not None:
+            self._rejected(PERTURBATION, self.perturbation_topic, reason,
+                           f'stamp {stamp} ns (tick {self.loop.stamp_ns()} ns), accel {list(d)}')
+        elif self._guard is not None:
+            self._guard.trigger()
+
+    # -- ticks ---------------------------------------------------------------------------------
+
+    def _on_realtime_tick(self) -> None:
+        if self.exit_code is not None:
+            return
+        self.stats.record(self.steady.now().nanoseconds)
+        if self.started:
+            if not self._advance():
+                return
+        self.started = True
+        self._publish_state()
+        self._check_end()
+
+    def _on_lockstep_tick(self) -> None:
+        if self.exit_code is not None or not self.started or not self.loop.ready():
+            return
+        now = self.steady.now().nanoseconds
+        if not self._advance():
+            return
+        self.stats.record(now)
+        self._last_progress_ns = now
+        self._publish_state()
+        self._check_end()
+
+    def _on_watchdog(self) -> None:
+        if self.exit_code is not None:
+            return
+        now = self.steady.now().nanoseconds
+        if not self.started:
+            if (self.count_publishers(self.torque_cmd_topic) >= 1
+                    and (not self.require_perturbation
+                         or self.count_publishers(self.perturbation_topic) >= 1)
+                    and self.pub_joint.get_subscription_count() >= 1):
+                self.started = True
+                self.state = 'running'
+                self.get_logger().info('lockstep: inputs matched, publishing tick 0')
+                self.stats.record(now)
+                self._last_progress_ns = now
+                self._publish_state()
+            return
+        if now - self._last_progress_ns >= self.lockstep_resend_period * 1e9:
+            self._resends += 1
+            self._last_progress_ns = now
+            self.get_logger().warn(
+                f'lockstep: no u_k/d_k for tick {self.loop.k} after '
+                f'{self.lockstep_resend_period} s, publishing it again', throttle_duration_sec=5.0)
+            self._publish_state()
+
+    def _advance(self) -> bool:
+        """One step; on a limit violation stop the run (error, ERROR diagnostic, exit 1)."""
+        try:
+            self.loop.advance()
+        except PlantLimitError as exc:
+            self.state = 'limit_stop'
+            self.get_logger().error(f'plant stopped: {exc}')
+            self._on_diagnostics()
+            self.exit_code = EXIT_LIMIT
+            return False
+        return True
+
+    def _check_end(self) -> None:
+        if self.end_tick is None or self.loop.k < self.end_tick:
+            return
+        self.state = 'finished'
+        wall = (self.steady.now().nanoseconds - self._start_ns) / 1e9
+        rejected = self._rejection_counts()
+        self.get_logger().info(
+            f'end_time {self.end_time} s reached: {self.loop.k} ticks, plant time '
+            f'{self.loop.time:.6g} s in {wall:.3f} s wall, deadline misses '
+            f'{self.loop.deadline_misses}, perturbation misses {self.loop.perturbation_misses}, '
+            f'rejected {sum(rejected.values())} {rejected}, final q {self.loop.x[0:N_Q].tolist()}')
+        self._on_diagnostics()
+        self.exit_code = EXIT_OK
+
+    # -- outputs -------------------------------------------------------------------------------
+
+    def _publish_state(self) -> None:
+        stamp_ns = self.loop.stamp_ns()
+        stamp = ns_to_stamp(stamp_ns)
+        if self.pub_clock is not None:
+            self.pub_clock.publish(ClockMsg(clock=stamp))
+        q, qd, effort = self.loop.joint_state()
+        self.pub_joint.publish(joint_state_message(stamp_ns, q, qd, effort))
+        self.pub_odom.publish(trunk_odometry_message(stamp_ns, self.loop.x))
+        head = self.loop.head()
+        pose = PoseStamped()
+        pose.header.stamp = stamp
+        pose.header.frame_id = TRUNK_FRAME
+        pp, po = pose.pose.position, pose.pose.orientation
+        pp.x, pp.y, pp.z = (float(v) for v in head.position)
+        po.x, po.y, po.z, po.w = (float(v) for v in head.orientation)
+        self.pub_pose.publish(pose)
+        twist = TwistStamped()
+        twist.header.stamp = stamp
+        twist.header.frame_id = TRUNK_FRAME
+        tl, ta = twist.twist.linear, twist.twist.angular
+        tl.x, tl.y, tl.z = (float(v) for v in head.velocity)
+        ta.x, ta.y, ta.z = (float(v) for v in head.angular_velocity)
+        self.pub_twist.publish(twist)
+        if self.marker_every and self.loop.k % self.marker_every == 0:
+            self.pub_markers.publish(self._markers(stamp))
+
+    def _markers(self, stamp) -> MarkerArray:
+        arr = MarkerArray()
+        colours = {'link1': (0.85, 0.75, 0.6), 'link2': (0.85, 0.75, 0.6),
+                   'head': (0.95, 0.8, 0.7)}  # our choice, bone / skin tones
+        for i, shape in enumerate(self.loop.markers()):
+            m = Marker()
+            m.header.stamp = stamp
+            m.header.frame_id = TRUNK_FRAME
+            m.ns = 'headneck'
+            m.id = i
+            m.type = Marker.CYLINDER if shape.kind == 'cylinder' else Marker.SPHERE
+            m.action = Marker.ADD
+            mp, mo = m.pose.position, m.pose.orientation
+            mp.x, mp.y, mp.z = (float(v) for v in shape.position)
+            mo.x, mo.y, mo.z, mo.w = (float(v) for v in shape.orientation)
+            m.scale.x, m.scale.y, m.scale.z = (float(v) for v in shape.scale)
+            m.color.r, m.color.g, m.color.b = colours.get(shape.name, (0.7, 0.7, 0.7))
+            m.color.a = 1.0
+            m.lifetime = DurationMsg(sec=0, nanosec=0)
+            arr.markers.append(m)
+        return arr
+
+    def _rejection_counts(self) -> Dict[str, int]:
+        topics = {COMMAND: self.torque_cmd_topic, PERTURBATION: self.perturbation_topic}
+        return {f'{topics[kind]}:{reason}': self.loop.rejections[kind][reason]
+                for kind in INPUT_KINDS for reason in REJECT_REASONS
+                if self.loop.rejections[kind][reason]}
+
+    def _on_diagnostics(self) -> None:
+        now = self.steady.now().nanoseconds
+        stats = self.stats.summary(now)
+        misses = self.loop.deadline_misses + self.loop.perturbation_misses
+        rejected = sum(sum(v.values()) for v in self.loop.rejections.values())
+        new_warnings = (misses - self._last_diag_misses) + (rejected - self._last_diag_rejections)
+        self._last_diag_misses, self._last_diag_rejections = misses, rejected
+        failure = self.loop.failure
+        values: Dict[str, object] = {
+            'mode': self.mode, 'state': self.state, 'backend': self.loop.settings.backend,
+            'tick': self.loop.k, 'plant_time_s': self.loop.time,
+            'tick_rate_hz': stats['tick_rate'],
+            'period_p50_ms': stats['period_p50'] * 1e3,
+            'jitter_p50_ms': stats['jitter_p50'] * 1e3,
+            'jitter_p99_ms': stats['jitter_p99'] * 1e3,
+            'jitter_max_ms': stats['jitter_max'] * 1e3,
+            'jitter_max_since_start_ms': stats['max_jitter'] * 1e3,
+            'deadline_misses': self.loop.deadline_misses,
+            'perturbation_misses': self.loop.perturbation_misses,
+            'lockstep_resends': self._resends,
+            'rejected_total': rejected,
+        }
+        topics = {COMMAND: self.torque_cmd_topic, PERTURBATION: self.perturbation_topic}
+        for kind in INPUT_KINDS:
+            for reason in REJECT_REASONS:
+                values[f'rejected {topics[kind]} {reason}'] = self.loop.rejections[kind][reason]
+        if failure is not None:
+            values['failure'] = str(failure)
+            message = f'stopped: {failure}'
+        elif self.state == 'finished':
+            message = f'finished at end_time {self.end_time} s'
+        elif self.state == 'waiting':
+            message = 'lockstep: waiting for command/perturbation publishers'
+        else:
+            message = 'running'
+        status = diagnostic_status(f'{NODE_NAME}: plant', NODE_NAME,
+                                   level_for(int(failure is not None), new_warnings), message,
+                                   values)
+        self.pub_diag.publish(diagnostic_array(ns_to_stamp(self.loop.stamp_ns()), [status]))
+
+    def flush(self, timeout: float = FLUSH_TIMEOUT) -> None:
+        """Wait (bounded) until reliable subscribers acknowledged the last messages; main()
+        calls this after the run, outside every callback."""
+        for pub in (self.pub_diag, self.pub_joint):
+            pub.wait_for_all_acked(Duration(seconds=timeout))
+
+
+def main(args: Optional[List[str]] = None) -> None:
+    """Run the plant node; exit code 0 (end_time or Ctrl-C), 1 (limit stop), 2 (bad config)."""
+    rclpy.init(args=args)
+    node: Optional[PlantNode] = None
+    code = EXIT_OK
+    try:
+        try:
+            node = PlantNode()
+        except (ValueError, BodyConfigError, FileNotFoundError, ParameterException,
+                CodegenError) as exc:
+            # Reported as an error log and as the exit code (a bad parameter or file).
+            rclpy.logging.get_logger(NODE_NAME).error(f'configuration error: {exc}')
+            code = EXIT_CONFIG
+        if node is not None:
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            while rclpy.ok() and node.exit_code is None:
+                executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+            if node.exit_code is not None:
+                code = node.exit_code
+                node.flush()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if code != EXIT_OK:
+        sys.exit(code)
+
+
+if __name__ == '__main__':
+    main()
