@@ -25,7 +25,6 @@ stack:
       module: headneck_mpc.mpc_node
       node_name: headneck_mpc
       package: headneck_mpc
-      params_file: mpc.yaml
       modes:
         realtime: {mode: realtime}
         lockstep: {mode: lockstep, use_sim_time: true}

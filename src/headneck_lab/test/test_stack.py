@@ -1,0 +1,79 @@
+"""Stack YAML loading: the shipped stack parses; bad files name the file and the field."""
+
+from pathlib import Path
+
+import pytest
+
+from headneck_lab.launcher import make_plan, substitute
+from headneck_lab.stack import load_stack, RECORDER, StackError
+
+CONFIG = Path(__file__).resolve().parents[3] / 'config'
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / 'stack.yaml'
+    p.write_text(text)
+    return p
+
+
+def test_shipped_stack_parses_and_plans_both_modes(tmp_path):
+    st = load_stack(CONFIG / 'stack.yaml')
+    assert list(st.nodes)[0] == RECORDER  # recorder first: it must not miss the first tick
+    assert {'player', 'plant', 'mpc'} <= set(st.nodes)
+    for mode in ('realtime', 'lockstep'):
+        plan = make_plan(st, mode=mode, duration=3.0, bag_dir=tmp_path / mode)
+        plant = plan.commands['plant']
+        assert '-p' in plant and 'end_time:=3.0' in plant and f'mode:={mode}' in plant
+        assert f'output:={tmp_path / mode}' in plan.commands[RECORDER]
+        clock = [w for w in plan.wires if w.topic == '/clock']
+        assert bool(clock) == (mode == 'lockstep')
+    lock = make_plan(st, mode='lockstep', duration=1.0, bag_dir=tmp_path / 'l')
+    assert 'use_sim_time:=true' in lock.commands['player']
+    assert 'use_sim_time:=true' in lock.commands[RECORDER]
+
+
+def test_perturbation_bag_switches_player_source(tmp_path):
+    st = load_stack(CONFIG / 'stack.yaml')
+    plan = make_plan(st, duration=2.0, bag_dir=tmp_path / 'b',
+                     perturbation_bag=Path('/data/old_bag'))
+    assert 'source:=bag' in plan.commands['player']
+    assert 'profile:=/data/old_bag' in plan.commands['player']
+
+
+def test_duration_falls_back_to_profile_length(tmp_path):
+    st = load_stack(CONFIG / 'stack.yaml')
+    plan = make_plan(st, bag_dir=tmp_path / 'b', profile_duration=84.0)
+    assert plan.duration == 84.0
+    with pytest.raises(StackError, match='no trial duration'):
+        make_plan(st, bag_dir=tmp_path / 'c')
+
+
+@pytest.mark.parametrize('text, where', [
+    ('stack:\n  mode: fast\n  nodes: {a: {module: m}}\n', 'stack.mode'),
+    ('stack:\n  duration: -1\n  nodes: {a: {module: m}}\n', 'stack.duration'),
+    ('stack:\n  nodes: {a: {modul: m}}\n', 'stack.nodes.a'),
+    ('stack:\n  nodes: {a: {}}\n', 'stack.nodes.a.module'),
+    ('stack:\n  nodes: {a: {module: m, parameters: {x: {y: 1}}}}\n',
+     'stack.nodes.a.parameters.x'),
+    ('stack:\n  nodes: {a: {module: m, modes: {slow: {}}}}\n', 'stack.nodes.a.modes.slow'),
+    ('stack:\n  nodes: {a: {module: m}}\n  wiring: [{topic: /t, publisher: b}]\n',
+     r'stack.wiring\[0\]'),
+    ('stack:\n  record: {topics: [relative]}\n  nodes: {a: {module: m}}\n',
+     r'stack.record.topics\[0\]'),
+    ('stack:\n  nodes: {a: {module: m, params_file: nosuch.yaml}}\n', 'params_file'),
+    ('stack:\n  nodes: {a: {module: m}}\n  extra: 1\n', 'unknown field'),
+    ('stack:\n  nodes: [a\n', 'line'),
+])
+def test_bad_stack_names_file_and_field(tmp_path, text, where):
+    p = _write(tmp_path, text)
+    with pytest.raises(StackError, match=where) as err:
+        load_stack(p)
+    assert str(p) in str(err.value)
+
+
+def test_placeholders():
+    ctx = {'duration': 3.0, 'profile': 'x'}
+    assert substitute('${duration}', ctx) == 3.0  # a lone placeholder keeps its type
+    assert substitute('p_${profile}', ctx) == 'p_x'
+    with pytest.raises(StackError, match='unknown placeholder'):
+        substitute('${nope}', ctx)
