@@ -27,6 +27,7 @@ from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType)
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -51,8 +52,9 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              durability=DurabilityPolicy.VOLATILE)
 """1 Hz status, reliable as the diagnostics aggregator expects; depth 10 = 10 s."""
 
-POLL_PERIOD = 0.01
-"""s, our choice: steady-clock poll for matched subscribers / pending ticks / exit (100 Hz)."""
+POLL_PERIOD = 0.05
+"""s, our choice: steady-clock poll for matched subscribers / pending ticks / exit (20 Hz:
+coarse enough not to compete with the 200 Hz tick on a loaded CPU)."""
 
 EXIT_GRACE = 0.5
 """s, our choice: keep spinning after the last sample before exiting so it is delivered."""
@@ -83,8 +85,8 @@ def _ns_to_time(ns: int) -> Time:
 class PlayerNode(Node):
     """The player; raises ProfileError (bad file) or ValueError (bad parameter) when built."""
 
-    def __init__(self) -> None:
-        super().__init__('perturbation_player')
+    def __init__(self, context: Optional[Context] = None) -> None:
+        super().__init__('perturbation_player', context=context)
         s, d, i, b = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
                       ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_BOOL)
         p = self.declare_parameter
@@ -133,10 +135,11 @@ class PlayerNode(Node):
             rate=self.source_rate or None, n_periods=self.n_periods or None)
         self.dt_ns = int(round(NS_PER_S / self.rate))
         self.cursor = SampleCursor(self.profile.samples(1.0 / self.rate), self.at_end)
+        extra = (f', {self.profile.excited_frequencies.size} lines, crest factor '
+                 f'{self.profile.crest_factor:.3f}' if self.profile.crest_factor else '')
         self.get_logger().info(
             f'profile {self.profile.name!r} ({self.source}): {self.cursor.n} samples, '
-            f'{self.profile.duration:.3f} s at {self.rate:g} Hz, mode {self.mode}, '
-            f'crest factor {self.profile.crest_factor}')
+            f'{self.profile.duration:.3f} s at {self.rate:g} Hz, mode {self.mode}{extra}')
 
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.pub = self.create_publisher(AccelStamped, '/trunk/accel', DATA_QOS)
