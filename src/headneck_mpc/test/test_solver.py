@@ -1,0 +1,192 @@
+"""Controller tests: the compiled RTI NMPC in closed loop with the plant (no ROS)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from headneck_plant.integrator import PlantIntegrator
+from perturbation_player.signals import load_profile
+from headneck_mpc.ocp import MpcSettings, prediction_dynamics
+from headneck_mpc.simulate import run_closed_loop
+from headneck_mpc.solver import ConvergedController, RtiController
+
+DT = 0.005
+SETTINGS = replace(MpcSettings(), feedback_budget_ms=1e9)
+"""No time budget in these functional tests: a loaded test machine must not change results
+(the budget path is tested on its own with an injected overrun)."""
+
+
+@pytest.fixture(scope='module')
+def dyn():
+    return prediction_dynamics(SETTINGS)
+
+
+@pytest.fixture(scope='module')
+def rti(dyn):
+    return RtiController(SETTINGS, dyn)
+
+
+@pytest.fixture()
+def ctrl(rti):
+    rti.reset()
+    rti.set_weights(**{k: getattr(SETTINGS, k) for k in ('w_q', 'w_qd', 'w_tau')})
+    return rti
+
+
+def _within_bounds(res, s: MpcSettings):
+    tau_lo, tau_hi = s.torque_bounds()
+    assert np.all(res.u >= tau_lo - 1e-9) and np.all(res.u <= tau_hi + 1e-9)
+    lo, hi = s.state_bounds()
+    xj = res.x[:, :12]
+    assert np.all(xj >= lo) and np.all(xj <= hi), 'state bound violated'
+
+
+@pytest.mark.parametrize('x_init', [
+    [0.1, 0, 0, -0.1, 0, 0],          # sagittal flexion/extension (rad)
+    [0.05, 0.1, 0.2, 0.05, -0.1, -0.2],  # 3D posture with roll and yaw
+    [-0.2, 0.05, 0.0, 0.2, 0.0, 0.1],
+])
+def test_stabilizes_from_perturbed_initial_states(ctrl, dyn, x_init):
+    x0 = np.zeros(24)
+    x0[:6] = x_init
+    x0[6:12] = 0.3 * np.sign(x0[:6])   # moving away from upright at 0.3 rad/s
+    res = run_closed_loop(ctrl, dyn, x0, np.zeros((400, 6)))   # 2 s, trunk at rest
+    _within_bounds(res, SETTINGS)
+    q = res.x[:, :6]
+    qd = res.x[:, 6:12]
+    # The paper's weights make the lower joint slow (rate weight 1e4 > angle weight 7.4e3,
+    # measured time constant ~5 s) and the upper joint fast: after 2 s the upper angles are
+    # back within 0.02 rad, all rates below 0.05 rad/s, and the lower angles keep shrinking.
+    assert np.all(np.abs(q[-1, 3:]) < 0.02), q[-1]
+    assert np.all(np.abs(qd[-1]) < 0.05), qd[-1]
+    lower = np.linalg.norm(q[:, :3], axis=1)
+    assert lower[-1] < lower[200] < lower[0]
+    assert ctrl.stats.fallbacks == 0 and ctrl.stats.status == 'ok'
+
+
+@pytest.mark.parametrize('profile', ['ap_0p3_1p2', 'ap_0p3_2p0', 'ap_0p3_4p0', 'ap_0p3_8p0'])
+def test_stable_under_the_four_bandwidth_multisines(ctrl, dyn, profile):
+    d = load_profile(profile).samples(DT)
+    d = d[400:1000]          # 3 s after the 2 s fade-in, full amplitude
+    assert np.std(d[:, 0]) > 0.3   # the profile really perturbs (0.5 m/s^2 RMS)
+    res = run_closed_loop(ctrl, dyn, np.zeros(24), d)
+    _within_bounds(res, SETTINGS)
+    assert np.all(np.isfinite(res.x))
+    # stabilized: head pitch stays small (the run-stopping limit is 1.2 rad; responses of the
+    # experiments are a few degrees); roll/yaw never excited by an AP perturbation
+    assert np.max(np.abs(res.head_pitch)) < 0.2
+    assert np.max(np.abs(res.x[:, [1, 2, 4, 5]])) < 1e-9
+    assert np.std(res.head_pitch) > 1e-4    # and the perturbation does move the head
+    assert ctrl.stats.fallbacks == 0
+
+
+def test_fallback_on_injected_failures_and_recovery(ctrl, dyn):
+    plant = PlantIntegrator(dyn)
+    x = np.zeros(24)
+    x[0] = 0.1
+    d = np.zeros(6)
+    start = ctrl.stats.fallback_shifted
+    plans = []
+    for k in range(60):
+        if k == 20:
+            ctrl.inject_fault('qp_failure', 2)
+            ctrl.inject_fault('nonfinite')
+            ctrl.inject_fault('budget')
+            plans.append(ctrl.last_solution[1].copy())   # plan of tick 19
+        u = ctrl.make_step(x, d)
+        assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 20.0)
+        if 20 <= k < 24:
+            assert ctrl.stats.status in ('qp_failed', 'nonfinite', 'budget')
+            # the shifted previous plan: tick 19's plan advanced by k - 19
+            np.testing.assert_array_equal(u, plans[0][k - 19])
+        if k >= 25:
+            assert ctrl.stats.status == 'ok'
+        ctrl.prepare()
+        x = plant.step(x, u, d)
+    assert ctrl.stats.fallback_shifted - start == 4
+    assert ctrl.stats.relaxed_ticks > 0     # state bounds were dropped after the QP failure
+    assert abs(x[0]) < 0.1 and abs(x[6]) < 0.05   # loop survived and still stabilizes
+
+
+def test_zero_torque_when_no_plan_left(ctrl):
+    x = np.zeros(24)
+    ctrl.inject_fault('qp_failure')   # first call: no previous plan
+    u = ctrl.make_step(x, np.zeros(6))
+    np.testing.assert_array_equal(u, np.zeros(6))
+    assert ctrl.stats.status == 'qp_failed' and ctrl.stats.fallback_zero >= 1
+    u = ctrl.make_step(x, np.zeros(6))
+    assert ctrl.stats.status == 'ok'
+
+
+def test_weights_are_runtime_parameters(ctrl):
+    fn_before = (ctrl._prepare_fn, ctrl._feedback_fn)
+    x = np.zeros(24)
+    x[3] = 0.1
+    u1 = ctrl.make_step(x, np.zeros(6))
+    ctrl.reset()
+    ctrl.set_weights(w_tau=[3.0e3, 3.0e3, 3.0e3, 9.8e2, 9.8e2, 9.8e2])   # 10x torque weight
+    u2 = ctrl.make_step(x, np.zeros(6))
+    assert (ctrl._prepare_fn, ctrl._feedback_fn) == fn_before   # same compiled code
+    assert abs(u2[3]) < abs(u1[3]) * 0.9     # costlier torque -> smaller corrective torque
+    with pytest.raises(ValueError, match='w_foo'):
+        ctrl.set_weights(w_foo=[1.0] * 6)
+
+
+def test_bad_inputs_are_rejected_with_names(ctrl):
+    with pytest.raises(ValueError, match='x: expected 24'):
+        ctrl.make_step(np.zeros(12), np.zeros(6))
+    with pytest.raises(ValueError, match='non-finite'):
+        ctrl.make_step(np.full(24, np.nan), np.zeros(6))
+    with pytest.raises(ValueError, match='d_preview'):
+        ctrl.make_step(np.zeros(24), np.zeros(6), np.zeros((3, 6)))
+
+
+def test_preview_equal_to_held_perturbation_gives_the_same_torque(ctrl):
+    x = np.zeros(24)
+    x[0] = 0.05
+    d = np.array([0.5, 0, 0, 0, 0, 0])
+    u_held = ctrl.make_step(x, d)
+    ctrl.reset()
+    u_prev = ctrl.make_step(x, d, np.tile(d, (SETTINGS.horizon, 1)))
+    np.testing.assert_allclose(u_prev, u_held, rtol=0, atol=1e-12)
+    ctrl.reset()
+    ramp = np.tile(d, (SETTINGS.horizon, 1)) * np.linspace(1, 3, SETTINGS.horizon)[:, None]
+    assert np.max(np.abs(ctrl.make_step(x, d, ramp) - u_held)) > 1e-3   # preview is used
+
+
+def test_rti_agrees_with_converged_closed_loop(rti, dyn):
+    """RTI (one GN-SQP step per tick) vs the OCP solved to convergence at every tick.
+
+    Tolerance 1 % of the RMS of head pitch and head x over 1 s of the 0.3-8 Hz multisine:
+    RTI tracks the converged solution with an error of order of the change of the problem per
+    tick (measured about 0.2 %, numerics-measured.md reports 0.1 %)."""
+    conv = ConvergedController(SETTINGS, dyn, rti=None)
+    d = load_profile('ap_0p3_8p0').samples(DT)[400:600]
+    rti.reset()
+    x0 = np.zeros(24)
+    x0[0] = 0.02
+    a = run_closed_loop(rti, dyn, x0, d)
+    b = run_closed_loop(conv, dyn, x0, d)
+
+    def rms(v):
+        return float(np.sqrt(np.mean(v ** 2)))
+
+    for name in ('head_pitch', 'head_x'):
+        ra, rb = getattr(a, name), getattr(b, name)
+        assert rms(ra - rb) <= 0.01 * rms(rb), name
+    assert np.max(np.abs(a.u - b.u)) < 0.05 * np.max(np.abs(b.u))
+
+
+def test_sqp_converged_matches_ipopt(dyn):
+    """Two independent solvers of the same NLP agree to their tolerances (1e-6 N m)."""
+    x = np.zeros(24)
+    x[:6] = [0.1, 0.05, -0.05, -0.1, 0.02, 0.03]
+    x[6:12] = [0.5, -0.2, 0.1, -0.4, 0.1, 0.0]
+    d = np.array([1.0, 0.0, 0.5, 0.0, 0.2, 0.0])
+    sqp = ConvergedController(SETTINGS, dyn)
+    ipopt = ConvergedController(SETTINGS, dyn, method='ipopt')
+    u_sqp = sqp.make_step(x, d)
+    u_ipopt = ipopt.make_step(x, d)
+    assert ipopt.stats.status == 'ok'
+    np.testing.assert_allclose(u_sqp, u_ipopt, rtol=0, atol=1e-6)
