@@ -8,6 +8,10 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <!-- mcap and mcap-ros2-support come from PyPI (requirements.lock) -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -15,6 +19,8 @@
   <exec_depend>rosgraph_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>headneck_plant</test_depend>  <!-- process test helpers only -->
+  <!-- rosbags (PyPI) writes the test bags -->
 
   <export>
     <build_type>ament_python</build_type>
