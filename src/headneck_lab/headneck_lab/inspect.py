@@ -147,7 +147,7 @@ def cmd_echo(node, args: argparse.Namespace) -> int:
     from headneck_lab.bag import message_class
     type_name = _wait_for_type(node, args.topic, args.timeout)
     received: Deque[Any] = deque()
-    node.create_subscription(message_class(type_name), args.topic, received.append,
+    node.create_subscription(message_class(type_name), args.topic, lambda m: received.append(m),
                              _matching_qos(node, args.topic))
     limit = 1 if args.once else args.n
     printed = 0
@@ -203,8 +203,9 @@ def parser() -> argparse.ArgumentParser:
     ls.add_argument('-t', '--show-types', action='store_true', help='print the types')
     ls.add_argument('-c', '--count', action='store_true',
                     help='print publisher and subscriber counts')
-    ls.add_argument('--spin-time', type=float, default=1.0,
-                    help='discovery wait before listing (s)')
+    ls.add_argument('--spin-time', type=float, default=2.0,
+                    help='discovery wait before listing (s); ours: Fast DDS localhost discovery '
+                    'of a new process takes up to ~1.5 s here')
     ec = sub.add_parser('echo', help='print messages of a topic')
     ec.add_argument('topic')
     ec.add_argument('-n', type=int, default=0, help='stop after N messages (0: never)')
