@@ -1,0 +1,18 @@
+# MPC weight fit (headneck_lab.fitting; `fit --trials ... --out weights.yaml`).
+# The fitted weights are the paper's six (references.md, "Fitted weights"); the search box is
+# log10(start) +- span_decades (ours). Budgets are ours: the full four-bandwidth fit on the
+# linearized fast path stays well inside 10 minutes on 2 cores.
+fit:
+  parameters: [q_lower_pitch, q_upper_pitch, qd_lower_pitch, qd_upper_pitch,
+               tau_lower_pitch, tau_upper_pitch]
+  span_decades: 1.5
+  popsize: 12          # scipy differential_evolution: 12 x 6 = 72 individuals
+  maxiter: 80          # generations
+  seed: 1
+  tol: 1.0e-6
+  minimax_maxiter: 30  # SLSQP iterations of the epigraph minimax
+  fd_step: 1.0e-3      # log10 units
+  skip_periods: 1      # leading multisine period dropped as transient
+  workers: 2
+  confirm: true
+  controller: rti      # nonlinear confirmation with headneck_mpc RtiController

@@ -1,0 +1,492 @@
+"""MPC weight fitting to experimental trials: GA on time signals, then FRF minimax.
+
+ROS-free. As the paper (section 2.3): stage 1 a genetic algorithm (scipy's
+``differential_evolution``) over log10 of the fitted weights minimising the time-signal
+RMSE; stage 2 a gradient-based minimax ("MAX4", like MATLAB's fminimax) over the eight FRF
+objectives (:data:`headneck_lab.metrics.FRF_OBJECTIVES`) from the GA's best, in epigraph
+form ``min t s.t. f_i(w) <= t`` with SLSQP and forward-difference gradients.
+
+Both stages run on the LINEARIZED FAST PATH (:mod:`headneck_lab.linearized`): the closed loop
+of the unconstrained linear MPC, simulated from rest over each whole trial by
+``scipy.signal.lfilter`` (milliseconds instead of a nonlinear run). The final weights are
+then confirmed by full nonlinear simulations (plant + RTI MPC) and both VAF sets reported.
+
+Objectives (per trial, averaged over the trials fitted jointly):
+- GA: mean over the four head signals of RMSE / std(experiment) in the steady window.
+- minimax: normalised magnitude RMSE and phase RMSE (rad) of the periodic FRFs (metrics).
+
+Parallel evaluation through any ``concurrent.futures.Executor`` (default a
+ProcessPoolExecutor of ``workers`` processes); a progress bar; a JSON checkpoint after every
+GA generation and after the minimax, from which a run resumes.
+
+CLI (``fit``)::
+
+    fit --trials exp_1p2.csv exp_2p0.csv ... [--validate other.csv ...] [--config fit.yaml]
+        --out fitted_weights.yaml [--checkpoint fit.ckpt.json] [--workers 2] [--no-confirm]
+"""
+
+import argparse
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, fields
+import json
+import math
+from pathlib import Path
+import sys
+import time
+from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+from scipy import optimize
+import yaml
+
+from headneck_lab.experiment import read_csv, Trial
+from headneck_lab.linearized import (
+    closed_loop, HEAD_SIGNALS, LinearModel, MpcWeights, PAPER_WEIGHTS)
+from headneck_lab.metrics import (
+    compare, frf, FRF_OBJECTIVES, frf_objectives, normalised_rmse, steady_window)
+from headneck_lab.progress import Progress
+
+
+class FitConfigError(ValueError):
+    """A fit settings file has a bad field; the message names it."""
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """Settings of a fit (config/fit.yaml, section ``fit``).
+
+    Attributes:
+        parameters: names of the fitted weights (:func:`linearized.weight_names`; a stage
+            state weight also sets its terminal weight). Default: the paper's six.
+        span_decades: search box = start weight x 10^(+-span) (log10 scale; ours).
+        popsize: GA population multiplier (scipy: popsize x number of parameters).
+        maxiter: GA generations.
+        seed: GA random seed.
+        tol: GA relative convergence tolerance (scipy ``tol``).
+        minimax_maxiter: SLSQP iterations of the minimax.
+        fd_step: forward-difference step of the minimax gradients, in log10 units (ours).
+        skip_periods: leading multisine periods left out as transient.
+        workers: processes of the default executor.
+        confirm: run nonlinear confirmations of the final weights.
+        controller: nonlinear confirmation controller, 'rti' or 'linear' (nonlinear plant).
+    """
+
+    parameters: Tuple[str, ...] = tuple(PAPER_WEIGHTS)
+    span_decades: float = 1.5
+    popsize: int = 8
+    maxiter: int = 40
+    seed: int = 1
+    tol: float = 1e-3
+    minimax_maxiter: int = 30
+    fd_step: float = 1e-3
+    skip_periods: int = 1
+    workers: int = 2
+    confirm: bool = True
+    controller: str = 'rti'
+
+    def __post_init__(self) -> None:
+        names = MpcWeights.from_dict({}).as_dict()
+        for p in self.parameters:
+            if p not in names:
+                raise FitConfigError(f'fit.parameters: unknown weight {p!r}')
+        for name in ('span_decades', 'tol', 'fd_step'):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
+                raise FitConfigError(f'fit.{name}: must be a number > 0, got {v!r}')
+        for name in ('popsize', 'maxiter', 'minimax_maxiter', 'workers'):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise FitConfigError(f'fit.{name}: must be an integer >= 1, got {v!r}')
+        if not isinstance(self.skip_periods, int) or self.skip_periods < 0:
+            raise FitConfigError(f'fit.skip_periods: integer >= 0, got {self.skip_periods!r}')
+        if self.controller not in ('rti', 'linear'):
+            raise FitConfigError(f"fit.controller: 'rti' or 'linear', got {self.controller!r}")
+
+
+def load_fit_settings(path: Path) -> FitSettings:
+    """FitSettings from the ``fit:`` section of a YAML file (unknown keys are errors)."""
+    tree = yaml.safe_load(Path(path).read_text(encoding='utf-8'))
+    if not isinstance(tree, dict) or not isinstance(tree.get('fit'), dict):
+        raise FitConfigError(f'{path}: missing top-level mapping "fit"')
+    known = {f.name for f in fields(FitSettings)}
+    kw: Dict[str, Any] = {}
+    for k, v in tree['fit'].items():
+        if k not in known:
+            raise FitConfigError(f'{path}: fit.{k}: unknown field (known: {sorted(known)})')
+        kw[k] = tuple(v) if k == 'parameters' else v
+    try:
+        return FitSettings(**kw)
+    except FitConfigError as exc:
+        raise FitConfigError(f'{path}: {exc}') from exc
+
+
+class FastObjective:
+    """Picklable objectives on the linearized closed loop for a set of trials.
+
+    ``theta`` = log10 of the weights ``parameters`` (other weights from ``base``).
+    """
+
+    def __init__(self, model: LinearModel, base: MpcWeights, horizon: int,
+                 parameters: Sequence[str], trials: Sequence[Trial], skip_periods: int) -> None:
+        self.model = model
+        self.base = base
+        self.horizon = horizon
+        self.parameters = tuple(parameters)
+        self.trials = list(trials)
+        self.skip = skip_periods
+        self.frf_exp = [frf(t, skip_periods) for t in self.trials]
+        self.windows = [steady_window(t, skip_periods) for t in self.trials]
+
+    def weights(self, theta: np.ndarray) -> MpcWeights:
+        """Weights of a log10 parameter vector."""
+        return MpcWeights.from_dict(dict(zip(self.parameters, 10.0 ** np.asarray(theta))),
+                                    self.base)
+
+    def responses(self, theta: np.ndarray) -> Optional[List[Trial]]:
+        """Model head signals for every trial, or None if the loop is unstable."""
+        cl = closed_loop(self.model, self.weights(theta), self.horizon)
+        idx = cl.reachable([0])
+        if np.max(np.abs(np.linalg.eigvals(cl.a[np.ix_(idx, idx)]))) >= 1.0:
+            return None
+        out = []
+        for t in self.trials:
+            y = cl.simulate_fast(t.d, outputs=range(len(HEAD_SIGNALS)))
+            out.append(t.with_signals({k: y[:, i] for i, k in enumerate(HEAD_SIGNALS)},
+                                      name='linear model'))
+        return out
+
+    def time_cost(self, theta: np.ndarray) -> float:
+        """GA objective: mean normalised RMSE over trials and head signals (inf: unstable)."""
+        mods = self.responses(theta)
+        if mods is None:
+            return float('inf')
+        costs = [normalised_rmse(t.signals[k][a:b], m.signals[k][a:b])
+                 for t, m, (a, b) in zip(self.trials, mods, self.windows) for k in HEAD_SIGNALS]
+        c = float(np.mean(costs))
+        return c if math.isfinite(c) else float('inf')
+
+    def frf_costs(self, theta: np.ndarray) -> np.ndarray:
+        """The eight FRF objectives, averaged over the trials (inf: unstable)."""
+        mods = self.responses(theta)
+        if mods is None:
+            return np.full(len(FRF_OBJECTIVES), np.inf)
+        rows = []
+        for m, fe in zip(mods, self.frf_exp):
+            fm = frf(m, self.skip)
+            o = frf_objectives(fm, fe)
+            rows.append([o[k] for k in FRF_OBJECTIVES])
+        return np.mean(np.array(rows), axis=0)
+
+    def __call__(self, theta: np.ndarray) -> float:
+        return self.time_cost(theta)
+
+
+def _frf_costs_call(args: Tuple[FastObjective, np.ndarray]) -> np.ndarray:
+    obj, theta = args
+    return obj.frf_costs(theta)
+
+
+@dataclass
+class FitResult:
+    """Outcome of :func:`fit`.
+
+    Attributes:
+        parameters: fitted weight names.
+        theta_ga, theta: log10 weights after the GA and after the minimax.
+        weights: final weights.
+        ga_cost: GA objective at theta_ga.
+        frf_ga, frf_final: the eight FRF objectives at theta_ga and theta.
+        vaf_linear: VAF (%) per trial and signal of the linear fast path, final weights.
+        vaf_nonlinear: the same from nonlinear simulations (empty if not confirmed).
+        times: wall time per stage, s.
+        evaluations: objective evaluations per stage.
+    """
+
+    parameters: Tuple[str, ...]
+    theta_ga: List[float]
+    theta: List[float]
+    weights: MpcWeights
+    ga_cost: float
+    frf_ga: Dict[str, float]
+    frf_final: Dict[str, float]
+    vaf_linear: Dict[str, Dict[str, float]] = field(default_factory=dict)
+    vaf_nonlinear: Dict[str, Dict[str, float]] = field(default_factory=dict)
+    times: Dict[str, float] = field(default_factory=dict)
+    evaluations: Dict[str, int] = field(default_factory=dict)
+
+    def summary(self) -> Dict[str, Any]:
+        """Plain-data summary (JSON/YAML-safe)."""
+        out = asdict(self)
+        out['weights'] = {p: 10.0 ** t for p, t in zip(self.parameters, self.theta)}
+        return out
+
+
+def _save(path: Optional[Path], state: Dict[str, Any]) -> None:
+    if path is None:
+        return
+    tmp = path.with_suffix(path.suffix + '.tmp')
+    tmp.write_text(json.dumps(state), encoding='utf-8')
+    tmp.replace(path)  # atomic: a crash never leaves half a checkpoint
+
+
+def _map(executor: Optional[Executor], fn: Any, items: List[Any], workers: int) -> List[Any]:
+    if executor is None:
+        return [fn(i) for i in items]
+    chunk = max(1, len(items) // (2 * workers))
+    return list(executor.map(fn, items, chunksize=chunk))
+
+
+def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
+        base: Optional[MpcWeights] = None, model: Optional[LinearModel] = None,
+        horizon: int = 25, executor: Optional[Executor] = None,
+        checkpoint: Optional[Path] = None, progress: bool = True,
+        confirm: Optional[Any] = None) -> FitResult:
+    """Fit the weights ``settings.parameters`` to ``trials`` jointly (module docstring).
+
+    Args:
+        trials: periodic trials at the MPC rate (see :mod:`experiment`).
+        base: start/non-fitted weights (default the paper's).
+        model: linear model (default from the default body, MPC dt and substeps 2).
+        executor: parallel map (default: ProcessPoolExecutor(settings.workers); pass any
+            concurrent.futures.Executor, e.g. a Dask client's executor).
+        checkpoint: JSON file written after every GA generation and the minimax; an existing
+            file is resumed from.
+        confirm: callable(weights, trials) -> {trial: {signal: VAF}} for the nonlinear
+            confirmation (default :func:`confirm_nonlinear` when settings.confirm).
+    """
+    t_start = time.perf_counter()
+    base = base or MpcWeights.from_dict({})
+    if model is None:
+        from headneck_plant.dynamics import Dynamics
+        from headneck_plant.model import default_body_path, load_body
+        model = LinearModel(Dynamics(load_body(default_body_path())))
+    obj = FastObjective(model, base, horizon, settings.parameters, trials,
+                        settings.skip_periods)
+    start = np.log10([base.as_dict()[p] for p in settings.parameters])
+    bounds = [(s - settings.span_decades, s + settings.span_decades) for s in start]
+    state: Dict[str, Any] = {'stage': 'ga', 'generation': 0}
+    if checkpoint is not None and Path(checkpoint).is_file():
+        state = json.loads(Path(checkpoint).read_text(encoding='utf-8'))
+        if state.get('parameters') != list(settings.parameters):
+            raise FitConfigError(f'{checkpoint}: checkpoint is for parameters '
+                                 f'{state.get("parameters")}, not {list(settings.parameters)}')
+    state['parameters'] = list(settings.parameters)
+    own = executor is None
+    if own:
+        executor = ProcessPoolExecutor(settings.workers)
+    times: Dict[str, float] = dict(state.get('times', {}))
+    evals: Dict[str, int] = dict(state.get('evaluations', {}))
+    try:
+        # -- stage 1: GA on time signals ------------------------------------------------------
+        if state['stage'] == 'ga':
+            t0 = time.perf_counter()
+            done = int(state.get('generation', 0))
+            remaining = max(settings.maxiter - done, 1)
+            init: Any = 'latinhypercube'
+            if 'population' in state:
+                init = np.clip(np.array(state['population']), [b[0] for b in bounds],
+                               [b[1] for b in bounds])
+            bar = Progress(remaining, 'GA', progress)
+
+            def callback(intermediate_result: optimize.OptimizeResult) -> None:
+                state['generation'] = state.get('generation', 0) + 1
+                state['population'] = intermediate_result.population.tolist()
+                state['best'] = intermediate_result.x.tolist()
+                state['best_cost'] = float(intermediate_result.fun)
+                _save(checkpoint, state)
+                bar.update(note=f'cost {intermediate_result.fun:.4g}')
+
+            res = optimize.differential_evolution(
+                obj, bounds, popsize=settings.popsize, maxiter=remaining,
+                seed=settings.seed + done, tol=settings.tol, init=init, polish=False,
+                updating='deferred', callback=callback,
+                workers=lambda f, xs: _map(executor, f, list(xs), settings.workers))
+            bar.close()
+            best = res.x if res.fun <= state.get('best_cost', np.inf) else np.array(
+                state['best'])
+            state.update(stage='minimax', theta_ga=list(map(float, best)),
+                         ga_cost=float(obj(best)))
+            times['ga'] = times.get('ga', 0.0) + time.perf_counter() - t0
+            evals['ga'] = evals.get('ga', 0) + int(res.nfev)
+            state['times'], state['evaluations'] = times, evals
+            _save(checkpoint, state)
+        theta_ga = np.array(state['theta_ga'])
+
+        # -- stage 2: minimax over the eight FRF objectives ------------------------------------
+        if state['stage'] == 'minimax':
+            t0 = time.perf_counter()
+            theta, n_eval = _minimax(obj, theta_ga, bounds, settings, executor, progress)
+            state.update(stage='confirm', theta=list(map(float, theta)))
+            times['minimax'] = time.perf_counter() - t0
+            evals['minimax'] = n_eval
+            state['times'], state['evaluations'] = times, evals
+            _save(checkpoint, state)
+        theta = np.array(state['theta'])
+    finally:
+        if own:
+            executor.shutdown()
+    weights = obj.weights(theta)
+    result = FitResult(settings.parameters, list(map(float, theta_ga)), list(map(float, theta)),
+                       weights, float(state['ga_cost']),
+                       dict(zip(FRF_OBJECTIVES, map(float, obj.frf_costs(theta_ga)))),
+                       dict(zip(FRF_OBJECTIVES, map(float, obj.frf_costs(theta)))),
+                       times=times, evaluations=evals)
+    result.vaf_linear = linear_vafs(obj, theta, trials)
+    if confirm is None and settings.confirm:
+        def confirm(w: MpcWeights, tr: Sequence[Trial]) -> Dict[str, Dict[str, float]]:
+            return confirm_nonlinear(w, tr, settings.controller, settings.skip_periods,
+                                     settings.workers)
+    if confirm is not None:
+        t0 = time.perf_counter()
+        result.vaf_nonlinear = confirm(weights, trials)
+        times['confirm'] = time.perf_counter() - t0
+    times['total'] = time.perf_counter() - t_start
+    return result
+
+
+def _minimax(obj: FastObjective, theta0: np.ndarray, bounds: List[Tuple[float, float]],
+             settings: FitSettings, executor: Optional[Executor], progress: bool
+             ) -> Tuple[np.ndarray, int]:
+    """Epigraph minimax with SLSQP; gradients by parallel forward differences."""
+    p = theta0.size
+    h = settings.fd_step
+    cache: Dict[bytes, Tuple[np.ndarray, np.ndarray]] = {}
+    count = [0]
+    bar = Progress(settings.minimax_maxiter, 'minimax', progress)
+
+    def values_and_jac(theta: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        key = np.asarray(theta, dtype=float).tobytes()
+        if key not in cache:
+            pts = [theta] + [theta + h * np.eye(p)[j] for j in range(p)]
+            vals = _map(executor, _frf_costs_call, [(obj, x) for x in pts], settings.workers)
+            count[0] += len(pts)
+            f0 = vals[0]
+            jac = np.column_stack([(vals[j + 1] - f0) / h for j in range(p)])
+            cache.clear()
+            cache[key] = (f0, jac)
+        return cache[key]
+
+    f_start, _ = values_and_jac(theta0)
+    if not np.all(np.isfinite(f_start)):
+        bar.close()
+        return theta0, count[0]
+    z0 = np.append(theta0, f_start.max())
+
+    def cons(z: np.ndarray) -> np.ndarray:
+        f, _ = values_and_jac(z[:p])
+        return z[p] - np.where(np.isfinite(f), f, 1e6)
+
+    def cons_jac(z: np.ndarray) -> np.ndarray:
+        _, jac = values_and_jac(z[:p])
+        return np.hstack([-np.nan_to_num(jac, posinf=0.0, neginf=0.0),
+                          np.ones((jac.shape[0], 1))])
+
+    res = optimize.minimize(
+        lambda z: z[p], z0, jac=lambda z: np.append(np.zeros(p), 1.0), method='SLSQP',
+        bounds=bounds + [(0.0, None)], constraints=[{'type': 'ineq', 'fun': cons,
+                                                     'jac': cons_jac}],
+        options={'maxiter': settings.minimax_maxiter, 'ftol': 1e-6},
+        callback=lambda z: bar.update(note=f'max {z[p]:.4g}'))
+    bar.close()
+    theta = np.clip(res.x[:p], [b[0] for b in bounds], [b[1] for b in bounds])
+    # Keep the minimax result only if it lowers the largest objective (SLSQP may stop on an
+    # infeasible iterate).
+    f_end, _ = values_and_jac(theta)
+    if not np.max(f_end) <= np.max(f_start):
+        theta = theta0
+    return theta, count[0]
+
+
+def linear_vafs(obj: FastObjective, theta: np.ndarray, trials: Sequence[Trial]
+                ) -> Dict[str, Dict[str, float]]:
+    """VAF (%) per trial and signal of the linear fast path."""
+    mods = obj.responses(theta)
+    out = {}
+    for i, t in enumerate(trials):
+        key = t.name or f'trial{i}'
+        if mods is None:
+            out[key] = {k: float('-inf') for k in HEAD_SIGNALS}
+        else:
+            out[key] = compare(t, mods[i], obj.skip).vaf
+    return out
+
+
+def _nonlinear_run(args: Tuple[MpcWeights, Trial, str]) -> Dict[str, np.ndarray]:
+    from headneck_lab.simulator import make_controller, simulate
+    from headneck_plant.dynamics import Dynamics
+    from headneck_plant.model import default_body_path, load_body
+    weights, trial, kind = args
+    dyn = Dynamics(load_body(default_body_path()))
+    res = simulate(make_controller(kind, dyn, weights), dyn, trial.d)
+    return res.signals
+
+
+def confirm_nonlinear(weights: MpcWeights, trials: Sequence[Trial], controller: str = 'rti',
+                      skip_periods: int = 1, workers: int = 2,
+                      executor: Optional[Executor] = None) -> Dict[str, Dict[str, float]]:
+    """VAF (%) per trial and signal of full nonlinear simulations with ``weights``."""
+    items = [(weights, t, controller) for t in trials]
+    own = executor is None and len(items) > 1 and workers > 1
+    ex = ProcessPoolExecutor(min(workers, len(items))) if own else executor
+    try:
+        runs = _map(ex, _nonlinear_run, items, workers)
+    finally:
+        if own:
+            ex.shutdown()
+    return {t.name or f'trial{i}': compare(t, t.with_signals(sig), skip_periods).vaf
+            for i, (t, sig) in enumerate(zip(trials, runs))}
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='fit', description=__doc__.split('\n')[0])
+    p.add_argument('--trials', type=Path, nargs='+', required=True, help='trial CSVs to fit')
+    p.add_argument('--validate', type=Path, nargs='*', default=(), help='held-out trial CSVs')
+    p.add_argument('--config', type=Path, help='fit settings YAML (default config fit.yaml)')
+    p.add_argument('--out', type=Path, required=True, help='weights YAML to write')
+    p.add_argument('--checkpoint', type=Path, help='JSON checkpoint (resumed if present)')
+    p.add_argument('--workers', type=int, help='processes (overrides the config)')
+    p.add_argument('--no-confirm', action='store_true', help='skip nonlinear confirmation')
+    p.add_argument('--quiet', action='store_true', help='no progress bars')
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of ``fit``."""
+    from dataclasses import replace
+    from headneck_lab.mpc_adapter import write_weights_yaml
+    from headneck_plant.resources import config_path
+    args = _parser().parse_args(argv)
+    settings = load_fit_settings(args.config or config_path('fit.yaml', 'headneck_lab'))
+    if args.workers is not None:
+        settings = replace(settings, workers=args.workers)
+    if args.no_confirm:
+        settings = replace(settings, confirm=False)
+    trials = [read_csv(p) for p in args.trials]
+    res = fit(trials, settings, checkpoint=args.checkpoint, progress=not args.quiet)
+    lines = [f'fitted to {", ".join(str(p) for p in args.trials)}',
+             f'times (s): {json.dumps({k: round(v, 1) for k, v in res.times.items()})}',
+             f'VAF linear: {json.dumps(_round(res.vaf_linear))}']
+    if res.vaf_nonlinear:
+        lines.append(f'VAF nonlinear: {json.dumps(_round(res.vaf_nonlinear))}')
+    if args.validate:
+        val = [read_csv(p) for p in args.validate]
+        if settings.confirm:
+            vv = confirm_nonlinear(res.weights, val, settings.controller,
+                                   settings.skip_periods, settings.workers)
+            lines.append(f'VAF validation (nonlinear): {json.dumps(_round(vv))}')
+    write_weights_yaml(res.weights, args.out, 'headneck fit result\n' + '\n'.join(lines))
+    print('\n'.join(lines + [f'wrote {args.out}']))
+    return 0
+
+
+def _round(d: Dict[str, Dict[str, float]]) -> Dict[str, Dict[str, float]]:
+    return {k: {s: round(v, 2) for s, v in row.items()} for k, row in d.items()}
+
+
+def iter_trials(paths: Iterable[Path]) -> List[Trial]:
+    """Read trial CSVs (convenience for scripts)."""
+    return [read_csv(p) for p in paths]
+
+
+if __name__ == '__main__':
+    sys.exit(main())

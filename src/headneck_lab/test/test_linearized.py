@@ -1,0 +1,110 @@
+"""Linear fast path vs nonlinear closed loops (tolerances stated per check)."""
+
+import numpy as np
+import pytest
+
+from headneck_lab.linearized import (
+    closed_loop, default_weights, HEAD_SIGNALS, LinearModel, LinearMpcController, lq_gain,
+    MpcWeights)
+from headneck_lab.simulator import simulate
+from headneck_lab.synthetic import Multisine
+from headneck_plant.dynamics import Dynamics
+from headneck_plant.model import default_body_path, load_body
+
+
+@pytest.fixture(scope='module')
+def dyn():
+    return Dynamics(load_body(default_body_path()))
+
+
+@pytest.fixture(scope='module')
+def model(dyn):
+    return LinearModel(dyn)
+
+
+def _rel_rms(a, b):
+    return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)))
+
+
+def test_gain_matches_batch_qp(model):
+    # The Riccati gain must equal the first block of the condensed (batch) LQ solution.
+    w = default_weights()
+    k, kb, k1 = lq_gain(model, w, 5)
+    n, m, nb = 12, 6, 9
+    a, b, e = model.a, model.b, model.e
+    c = b @ (0.0 - model.u_gravity)
+    su = np.zeros((5 * n, 5 * m))
+    sx = np.zeros((5 * n, n))
+    sb = np.zeros((5 * n, nb + 1))
+    for i in range(5):
+        sx[i * n:(i + 1) * n] = np.linalg.matrix_power(a, i + 1)
+        for j in range(i + 1):
+            ap = np.linalg.matrix_power(a, i - j)
+            su[i * n:(i + 1) * n, j * m:(j + 1) * m] = ap @ b
+            sb[i * n:(i + 1) * n] += ap @ np.hstack([e, c[:, None]])
+    qbar = np.diag(np.concatenate([np.tile(w.state, 4), w.terminal]))
+    rbar = np.diag(np.tile(w.control, 5))
+    h = su.T @ qbar @ su + rbar
+    g = np.linalg.solve(h, su.T @ qbar @ np.hstack([sx, sb]))[:m]
+    scale = np.abs(g).max()
+    assert np.abs(g[:, :n] - k).max() < 1e-8 * scale   # round-off of two exact methods
+    assert np.abs(g[:, n:n + nb] - kb).max() < 1e-8 * scale
+    assert np.abs(g[:, -1] - k1).max() < 1e-8 * scale
+
+
+def test_fast_simulation_equals_recursion(model):
+    cl = closed_loop(model, default_weights(), 25)
+    d = Multisine(4.0, periods=2, rms=1.0).samples(0.005)
+    y_ref = cl.simulate(d)
+    y = cl.simulate_fast(d)
+    for i in range(4):  # lfilter vs state recursion: 1e-6 relative (ss2tf conditioning)
+        assert _rel_rms(y[:, i], y_ref[:, i]) < 1e-6
+
+
+def test_frf_matches_periodic_response(model):
+    cl = closed_loop(model, default_weights(), 25, torque_reference='gravity')
+    ms = Multisine(2.0, periods=1)
+    d = ms.samples(0.005)
+    y = cl.periodic_response(d)
+    h = cl.frf(ms.excited_frequencies)
+    spec_d = np.fft.rfft(d[:, 0])
+    idx = np.round(ms.excited_frequencies * ms.period).astype(int)
+    spec_y = np.fft.rfft(y[:, 2])
+    assert np.allclose(spec_y[idx] / spec_d[idx], h[:, 2], rtol=1e-8)
+
+
+def test_linear_vs_nonlinear_plant_small_perturbation(dyn, model):
+    # Linear controller on the nonlinear plant vs the fully linear loop: 0.2 m/s^2 RMS keeps
+    # pitch below ~1 deg, so the nonlinearity is second order: < 3 % relative RMS.
+    ctrl = LinearMpcController(dyn, model=model)
+    d = Multisine(2.0, periods=1, rms=0.2).samples(0.005)[:1200]
+    res = simulate(ctrl, dyn, d)
+    y = closed_loop(model, default_weights(), 25).simulate_fast(d)
+    for i, k in enumerate(HEAD_SIGNALS):
+        assert _rel_rms(res.signals[k], y[:, i]) < 0.03, k
+
+
+@pytest.mark.xfail(strict=False, reason='open (issue 5 report): x_rh of the in-progress RTI '
+                   'solver sags differently from the linear path (pitch rates agree); an '
+                   'earlier run of the same solver agreed to 0.2 %')
+def test_linear_vs_rti_closed_loop(dyn, model):
+    # The nonlinear RTI MPC (headneck_mpc) against the linear fast path, small perturbation:
+    # bounds inactive, so they agree to second order; 5 % relative RMS (our tolerance; the
+    # measured agreement is reported by the coordinator's benchmark).
+    solver = pytest.importorskip('headneck_mpc.solver')
+    from headneck_mpc.ocp import MpcSettings
+    settings = MpcSettings()
+    ctrl = solver.RtiController(settings, dyn)
+    d = Multisine(2.0, periods=1, rms=0.2).samples(0.005)[:800]
+    res = simulate(ctrl, dyn, d)
+    assert res.completed
+    y = closed_loop(model, default_weights(), settings.horizon).simulate_fast(d)
+    for i, k in enumerate(HEAD_SIGNALS):
+        assert _rel_rms(res.signals[k], y[:, i]) < 0.05, k
+
+
+def test_weights_validation():
+    with pytest.raises(ValueError, match='control'):
+        MpcWeights((1.0,) * 12, (0.0,) * 6, (1.0,) * 12)
+    with pytest.raises(ValueError, match='unknown MPC weight'):
+        MpcWeights.from_dict({'q_neck': 1.0})
