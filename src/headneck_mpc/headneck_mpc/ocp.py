@@ -95,7 +95,8 @@ class MpcSettings:
         qp_iter_max: HPIPM iteration limit per QP (ours).
         qp_tol: HPIPM tolerance on stationarity/equality/inequality/complementarity (ours).
         feedback_budget_ms: a feedback phase longer than this is counted as a blown budget and
-            its result replaced by the fallback (ours: 4 ms of the 5 ms tick).
+            its result replaced by the fallback (ours: 4 ms of the 5 ms tick; .inf = no
+            budget, what the node uses in lockstep, where there is no deadline).
         relax_ticks: after an infeasible QP, solve this many ticks with the state bounds
             dropped (torque bounds only: always feasible), then restore them (ours: N).
         converged_tol: step-norm tolerance of the converged (SQP) mode.
@@ -158,8 +159,11 @@ def _validate(s: MpcSettings) -> None:
         if not (getattr(s, name) > 0 and math.isfinite(getattr(s, name))):
             raise MpcConfigError(f'mpc.{name}: must be finite and > 0, got {getattr(s, name)}')
 
-    for name in ('dt', 'qp_tol', 'feedback_budget_ms', 'converged_tol'):
+    for name in ('dt', 'qp_tol', 'converged_tol'):
         positive(name)
+    if not s.feedback_budget_ms > 0:   # inf allowed: no budget
+        raise MpcConfigError(f'mpc.feedback_budget_ms: must be > 0 (or .inf), got '
+                             f'{s.feedback_budget_ms}')
     for name in _INT_FIELDS:
         v = getattr(s, name)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:

@@ -1,0 +1,363 @@
+"""MPC node: the head-neck NMPC as a ROS 2 node (wiring only).
+
+The math is in :mod:`headneck_mpc.solver` (:class:`~headneck_mpc.solver.RtiController`); this
+file declares parameters, QoS, topics and timing (docs/interfaces.md is the contract).
+
+Subscribes (stamp t_k): ``/headneck/joint_states`` (JointState: q rad, qd rad/s, JOINT_NAMES
+order or any order with those names), ``/trunk/odom`` (Odometry: trunk pose in ``world``,
+angular velocity in the ``trunk`` frame; rebuilds x[12:24]) and ``/trunk/accel``
+(AccelStamped: d, world frame, m/s^2 and rad/s^2).
+
+Publishes ``/headneck/torque_cmd`` (JointState, effort only, N m, header.stamp = stamp of the
+state answered, frame ``trunk``), ``/diagnostics`` at ``diagnostics_rate`` (steady clock) and,
+if ``publish_prediction``, ``/headneck/mpc_prediction`` (trajectory_msgs/JointTrajectory:
+predicted q, qd and torques over the horizon, time_from_start = k dt, stamp t_k).
+
+Tick: a state is complete when its joint state and odometry with the same stamp are held. It is
+answered once a perturbation is held: in lockstep (``use_sim_time`` true) exactly the sample
+with the same stamp; in real time the newest sample not newer than the state and not older
+than ``perturbation_max_age``. Subscription callbacks validate (finite, in range, in order) and
+store, then trigger a guard condition; its callback solves, publishes, then runs the
+preparation phase (outside the feedback latency). A state repeated with an already answered
+stamp (the lockstep plant re-sends a tick after a lost message) gets the same command again,
+without a new solve. In real time, when several complete states wait, only the newest is
+answered (the older ones are counted as skipped).
+
+Everything expensive (model, code generation, compilation, loading) happens in the
+constructor. A bad parameter or settings file: error log and exit code 2.
+"""
+
+from collections import OrderedDict
+from dataclasses import replace
+import math
+import sys
+from typing import Dict, List, Optional, Tuple
+
+from builtin_interfaces.msg import Duration as DurationMsg
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import AccelStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from headneck_plant.codegen import CodegenError
+from headneck_plant.conventions import JOINT_NAMES, N_Q, N_STATE, TRUNK_FRAME
+from headneck_plant.model import BodyConfigError
+from headneck_plant.node_common import (
+    DATA_QOS, diagnostic_array, diagnostic_status, DIAGNOSTICS_QOS, finite_vector,
+    joint_state_arrays, joint_state_message, level_for, MessageError, ns_to_stamp,
+    stamp_to_ns, trunk_state_from_odometry)
+from headneck_plant.resources import config_path
+from headneck_mpc.ocp import load_mpc_settings, MpcConfigError, prediction_dynamics
+from headneck_mpc.solver import ConvergedController, RtiController, SolverBuildError
+
+NODE_NAME = 'headneck_mpc'
+MODES = ('rti', 'converged')
+EXIT_CONFIG = 2
+SPIN_TIMEOUT = 0.1
+"""s, executor spin_once timeout (only bounds how fast Ctrl-C is noticed)."""
+PENDING_KEPT = 50
+"""States/perturbations kept while waiting for their partners (ours: 0.25 s of ticks)."""
+
+PREDICTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                            reliability=ReliabilityPolicy.BEST_EFFORT,
+                            durability=DurabilityPolicy.VOLATILE)
+"""Predicted trajectory: for plots only, only the newest matters, never slows the tick."""
+
+
+def _descriptor(description: str, ptype: int, read_only: bool = True,
+                fmin: Optional[float] = None, fmax: Optional[float] = None
+                ) -> ParameterDescriptor:
+    desc = ParameterDescriptor(description=description, type=ptype, read_only=read_only)
+    if fmin is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=fmin, to_value=fmax,
+                                                        step=0.0)]
+    return desc
+
+
+class MpcNode(Node):
+    """The MPC node; see the module docstring.
+
+    Raises (when built): ValueError for a bad parameter (named), MpcConfigError for a bad
+    settings file, BodyConfigError for a bad body file, ParameterException for a wrong type.
+    """
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self._declare()
+        cfg = self.config_file or str(config_path('mpc.yaml', 'headneck_mpc'))
+        self.settings = load_mpc_settings(cfg)
+        self.lockstep = bool(self.get_parameter('use_sim_time').value)
+        if self.lockstep:
+            # No deadline in lockstep (the plant waits): a slow solve must not change the
+            # trajectory, so the feedback time budget is off and runs are reproducible.
+            self.settings = replace(self.settings, feedback_budget_ms=math.inf)
+        self.dt_ns = int(round(self.settings.dt * 1e9))
+        dynamics = prediction_dynamics(self.settings)
+        if self.mode == 'rti':
+            self.controller = RtiController(self.settings, dynamics)
+        else:
+            self.controller = ConvergedController(self.settings, dynamics)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+
+        self._joint: 'OrderedDict[int, np.ndarray]' = OrderedDict()   # stamp -> [q, qd]
+        self._trunk: 'OrderedDict[int, np.ndarray]' = OrderedDict()   # stamp -> x[12:24]
+        self._accel: 'OrderedDict[int, np.ndarray]' = OrderedDict()   # stamp -> d
+        self._last_answered: Optional[Tuple[int, np.ndarray]] = None
+        self._last_x: Optional[np.ndarray] = None
+        self._last_d: Optional[np.ndarray] = None
+        self.counts: Dict[str, int] = {'answered': 0, 'repeated': 0, 'skipped': 0,
+                                       'rejected': 0, 'stale_perturbation': 0}
+        self._reject_loggers: Dict[str, object] = {}
+        self._diag_marks = (0, 0)
+
+        self.pub_cmd = self.create_publisher(JointState, self.torque_cmd_topic, DATA_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self.pub_pred = (self.create_publisher(JointTrajectory, self.prediction_topic,
+                                               PREDICTION_QOS)
+                         if self.publish_prediction else None)
+        self._guard = self.create_guard_condition(self._on_tick)
+        self.create_subscription(JointState, self.joint_states_topic, self._on_joint_state,
+                                 DATA_QOS)
+        self.create_subscription(Odometry, self.odom_topic, self._on_odom, DATA_QOS)
+        self.create_subscription(AccelStamped, self.perturbation_topic, self._on_accel,
+                                 DATA_QOS)
+        self.create_timer(1.0 / self.diagnostics_rate, self._on_diagnostics, clock=self.steady)
+        self.get_logger().info(
+            f'mpc {self.mode} ({"lockstep" if self.lockstep else "realtime"}): settings {cfg}, '
+            f'body {self.settings.body_file}, N {self.settings.horizon}, dt {self.settings.dt} s')
+
+    # -- parameters ----------------------------------------------------------------------------
+
+    def _declare(self) -> None:
+        s, d, b = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
+                   ParameterType.PARAMETER_BOOL)
+        p = self.declare_parameter
+        self.config_file = p('config_file', '', _descriptor(
+            'MPC settings YAML (section mpc:, see config/mpc.yaml); empty = the installed '
+            'mpc.yaml of headneck_mpc', s)).value
+        self.mode = p('mode', 'rti', _descriptor(
+            'rti (real-time iteration, the real-time controller) or converged (SQP to '
+            'tolerance each tick; validation only, not real time)', s)).value
+        self.perturbation_max_age = p('perturbation_max_age', 0.05, _descriptor(
+            's, realtime: a perturbation older than the state by more than this is stale (our '
+            'choice: 10 ticks, as the plant)', d, fmin=1e-4, fmax=10.0)).value
+        self.diagnostics_rate = p('diagnostics_rate', 1.0, _descriptor(
+            'Hz, /diagnostics rate (steady clock)', d, fmin=0.01, fmax=100.0)).value
+        self.publish_prediction = p('publish_prediction', False, _descriptor(
+            'publish the predicted trajectory (JointTrajectory) every tick', b)).value
+
+        def topic(key: str, default: str) -> str:
+            name = p(key, default, _descriptor(f'topic name (default {default})', s)).value
+            if not name:
+                raise ValueError(f'parameter {key}: empty topic name')
+            return name
+
+        self.joint_states_topic = topic('joint_states_topic', '/headneck/joint_states')
+        self.odom_topic = topic('odom_topic', '/trunk/odom')
+        self.perturbation_topic = topic('perturbation_topic', '/trunk/accel')
+        self.torque_cmd_topic = topic('torque_cmd_topic', '/headneck/torque_cmd')
+        self.prediction_topic = topic('prediction_topic', '/headneck/mpc_prediction')
+        if self.mode not in MODES:
+            raise ValueError(f'parameter mode: {self.mode!r} is not one of {", ".join(MODES)}')
+
+    # -- inputs (validate, store, trigger; never compute) -----------------------------------
+
+    def _reject(self, topic: str, reason: str) -> None:
+        self.counts['rejected'] += 1
+        key = topic
+        if key not in self._reject_loggers:
+            self._reject_loggers[key] = self.get_logger().get_child(
+                topic.strip('/').replace('/', '_'))
+        self._reject_loggers[key].warn(f'{topic}: input rejected: {reason}',
+                                       throttle_duration_sec=1.0)
+
+    def _stamp_ok(self, topic: str, stamp_ns: int) -> bool:
+        if stamp_ns % self.dt_ns != 0:
+            self._reject(topic, f'stamp {stamp_ns} ns is not a multiple of dt')
+            return False
+        if self._last_answered is not None and stamp_ns < self._last_answered[0]:
+            self._reject(topic, f'stamp {stamp_ns} ns older than the last answered state')
+            return False
+        return True
+
+    @staticmethod
+    def _store(buf: 'OrderedDict[int, np.ndarray]', stamp_ns: int, value: np.ndarray) -> None:
+        buf[stamp_ns] = value
+        buf.move_to_end(stamp_ns)
+        while len(buf) > PENDING_KEPT:
+            buf.popitem(last=False)
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        try:
+            arrays = joint_state_arrays(msg, need='pv')
+        except MessageError as exc:
+            self._reject(self.joint_states_topic, str(exc))
+            return
+        if not self._stamp_ok(self.joint_states_topic, stamp):
+            return
+        xj = np.concatenate([arrays['position'], arrays['velocity']])
+        self._store(self._joint, stamp, xj)
+        self._guard.trigger()
+
+    def _on_odom(self, msg: Odometry) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        try:
+            trunk = trunk_state_from_odometry(msg)
+        except MessageError as exc:
+            self._reject(self.odom_topic, str(exc))
+            return
+        if not self._stamp_ok(self.odom_topic, stamp):
+            return
+        self._store(self._trunk, stamp, trunk)
+        self._guard.trigger()
+
+    def _on_accel(self, msg: AccelStamped) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        a, w = msg.accel.linear, msg.accel.angular
+        try:
+            d = finite_vector([a.x, a.y, a.z, w.x, w.y, w.z], 6, 'accel')
+        except MessageError as exc:
+            self._reject(self.perturbation_topic, str(exc))
+            return
+        if self._accel and stamp <= next(reversed(self._accel)):
+            self._reject(self.perturbation_topic, f'stamp {stamp} ns not newer than the last')
+            return
+        self._store(self._accel, stamp, d)
+        self._guard.trigger()
+
+    # -- the tick -------------------------------------------------------------------------------
+
+    def _perturbation_for(self, stamp: int) -> Optional[np.ndarray]:
+        if self.lockstep:
+            return self._accel.get(stamp)
+        best = None
+        for s, d in self._accel.items():
+            if s <= stamp:
+                best = (s, d)
+        if best is None:
+            return None
+        if stamp - best[0] > self.perturbation_max_age * 1e9:
+            self.counts['stale_perturbation'] += 1
+            return None
+        return best[1]
+
+    def _on_tick(self) -> None:
+        complete = [s for s in self._joint if s in self._trunk]
+        if not complete:
+            return
+        if self._last_answered is not None and complete[-1] == self._last_answered[0]:
+            # the same state again (lockstep re-send): same answer, no new solve
+            stamp, tau = self._last_answered
+            self.pub_cmd.publish(joint_state_message(stamp, None, None, tau))
+            self.counts['repeated'] += 1
+            del self._joint[stamp], self._trunk[stamp]
+            return
+        candidates = complete if self.lockstep else complete[-1:]
+        for stamp in candidates:
+            d = self._perturbation_for(stamp)
+            if d is None:
+                return        # wait for the perturbation (lockstep: exactly this stamp)
+            self._answer(stamp, d)
+
+    def _answer(self, stamp: int, d: np.ndarray) -> None:
+        x = np.empty(N_STATE)
+        x[:2 * N_Q] = self._joint[stamp]
+        x[2 * N_Q:] = self._trunk[stamp]
+        tau = self.controller.make_step(x, d)
+        self.pub_cmd.publish(joint_state_message(stamp, None, None, tau))
+        self.controller.prepare()
+        self._last_answered = (stamp, tau)
+        self._last_x, self._last_d = x, d
+        self.counts['answered'] += 1
+        for buf in (self._joint, self._trunk):
+            for s in [s for s in buf if s <= stamp]:
+                if s < stamp and buf is self._joint and s in self._trunk:
+                    self.counts['skipped'] += 1
+                del buf[s]
+        for s in [s for s in self._accel if s < stamp]:
+            del self._accel[s]
+        if self.pub_pred is not None:
+            self.pub_pred.publish(self._prediction(stamp))
+
+    def _prediction(self, stamp: int) -> JointTrajectory:
+        msg = JointTrajectory()
+        msg.header.stamp = ns_to_stamp(stamp)
+        msg.header.frame_id = TRUNK_FRAME
+        msg.joint_names = list(JOINT_NAMES)
+        sol = self.controller.last_solution
+        if sol is None:
+            return msg
+        xs, us = sol
+        for k, xk in enumerate(xs):
+            pt = JointTrajectoryPoint()
+            pt.positions = [float(v) for v in xk[:N_Q]]
+            pt.velocities = [float(v) for v in xk[N_Q:]]
+            if k < len(us):
+                pt.effort = [float(v) for v in us[k]]
+            sec, nsec = divmod(k * self.dt_ns, 1_000_000_000)
+            pt.time_from_start = DurationMsg(sec=int(sec), nanosec=int(nsec))
+            msg.points.append(pt)
+        return msg
+
+    # -- diagnostics ----------------------------------------------------------------------------
+
+    def _on_diagnostics(self) -> None:
+        st = self.controller.stats
+        if isinstance(self.controller, RtiController) and self._last_x is not None:
+            # iteration count of the current QP, re-solved by the interpreted HPIPM (the
+            # generated solver does not report it); once per diagnostics period
+            self.controller.sample_qp_iterations(self._last_x, self._last_d)
+        summary = st.summary()
+        fails = st.qp_failures + st.nonfinite + st.budget_overruns
+        new_fail = fails - self._diag_marks[0]
+        new_rej = self.counts['rejected'] - self._diag_marks[1]
+        self._diag_marks = (fails, self.counts['rejected'])
+        values = {**summary, **self.counts, 'status': st.status, 'mode': self.mode,
+                  'clock': 'lockstep' if self.lockstep else 'realtime'}
+        message = (f'{self.counts["answered"]} answered, status {st.status}, feedback p99 '
+                   f'{summary["feedback_ms_p99"]:.3f} ms')
+        status = diagnostic_status(f'{NODE_NAME}: controller', NODE_NAME,
+                                   level_for(0, int(new_fail > 0 or new_rej > 0)), message,
+                                   values)
+        self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), [status]))
+
+
+def main(args: Optional[List[str]] = None) -> None:
+    """Run the MPC node; exit code 0 (Ctrl-C) or 2 (bad configuration)."""
+    rclpy.init(args=args)
+    node: Optional[MpcNode] = None
+    code = 0
+    try:
+        try:
+            node = MpcNode()
+        except (ValueError, MpcConfigError, BodyConfigError, FileNotFoundError,
+                ParameterException, CodegenError, SolverBuildError) as exc:
+            rclpy.logging.get_logger(NODE_NAME).error(f'configuration error: {exc}')
+            code = EXIT_CONFIG
+        if node is not None:
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if code != 0:
+        sys.exit(code)
+
+
+if __name__ == '__main__':
+    main()
