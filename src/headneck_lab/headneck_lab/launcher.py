@@ -274,12 +274,18 @@ def tail(path: Path, lines: int = 8) -> str:
     return '\n'.join('    ' + line for line in text[-lines:])
 
 
-def shm_segments() -> set:
-    """Fast DDS shared-memory files in /dev/shm (fastrtps_*, sem.fastrtps_*)."""
+def shm_mapped(pid: int) -> List[str]:
+    """Fast DDS shared-memory files (/dev/shm/fastrtps_*) a live process has mapped.
+
+    /dev/shm is shared by every user of the machine, so a before/after listing cannot tell
+    our segments from others'; the process's own memory map can.
+    """
     try:
-        return {p for p in os.listdir('/dev/shm') if 'fastrtps' in p or 'fastdds' in p}
+        with open(f'/proc/{pid}/maps') as f:
+            return sorted({line.split()[-1] for line in f
+                           if '/dev/shm/' in line and 'fastrtps' in line})
     except OSError:
-        return set()
+        return []
 
 
 # ---------------------------------------------------------------------------------------------
@@ -297,6 +303,7 @@ class Trial:
         self.sim_ns: Optional[int] = None
         self.diag: Dict[str, Dict[str, float]] = {}
         self.failures: List[str] = []
+        self.shm: Dict[str, List[str]] = {}
 
     def _request_stop(self, signum, _frame) -> None:
         self.stop_requested = signal.Signals(signum).name
@@ -313,7 +320,6 @@ class Trial:
         env = self.env()
         os.environ.update(self.plan.stack.environment)
         old = {s: signal.signal(s, self._request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
-        shm_before = shm_segments()
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         node = None
         code = EXIT_OK
@@ -329,6 +335,7 @@ class Trial:
                 code = EXIT_NODE_FAILED
             else:
                 t_run = time.monotonic()
+                self.shm = {k: shm_mapped(p.popen.pid) for k, p in self.procs.items()}
                 print(f'[trial] all {len(self.plan.wires)} topics matched after '
                       f'{t_run - t_start:.1f} s; running {self.plan.duration:g} s', flush=True)
                 code = self._run_trial(node, t_run)
@@ -340,8 +347,7 @@ class Trial:
             rclpy.try_shutdown()
             for s, h in old.items():
                 signal.signal(s, h)
-        leaked = shm_segments() - shm_before
-        code = self._summary(code, t_run, t_end, leaked)
+        code = self._summary(code, t_run, t_end)
         return code
 
     def _make_node(self):
@@ -472,7 +478,7 @@ class Trial:
         for key in order:
             stop(self.procs[key], timeout)
 
-    def _summary(self, code: int, t_run: Optional[float], t_end: float, leaked: set) -> int:
+    def _summary(self, code: int, t_run: Optional[float], t_end: float) -> int:
         print('[trial] summary', flush=True)
         for key, p in self.procs.items():
             rc = p.popen.returncode
@@ -490,21 +496,39 @@ class Trial:
             else:
                 print(f'  wall time {wall:.2f} s')
         for name, numbers in sorted(self.diag.items()):
-            ticks = pick(numbers, 'tick')
             misses = pick(numbers, 'deadline')
-            if ticks is not None or misses is not None:
-                print(f'  {name}: ticks {ticks if ticks is not None else "?":>} '
-                      f'deadline misses {misses if misses is not None else "?"}')
+            if misses is None:
+                continue  # only the plant counts deadline misses
+            ticks = pick(numbers, 'tick')
+            print(f'  {name}: ticks {ticks if ticks is not None else "?"} '
+                  f'deadline misses {misses:g} (last /diagnostics)')
         if self.plan.bag_dir is not None:
             self._bag_summary()
-        if leaked:
-            print(f'  WARNING: Fast DDS shared-memory files left: {sorted(leaked)}')
+        if self.shm:
+            self._shm_report()
         for f in self.failures:
             print(f'[trial] FAILED: {f}', flush=True)
         if self.failures and code == EXIT_OK:
             code = EXIT_NODE_FAILED
         print(f'[trial] exit {code}', flush=True)
         return code
+
+    def _shm_report(self) -> None:
+        """Segments our processes mapped that are still there: clean those of dead owners.
+
+        ``fastdds shm clean`` removes only segments whose owners are dead (Fast DDS checks
+        the owner's lock), so a live participant of another user is never touched.
+        """
+        ours = sorted({seg for segs in self.shm.values() for seg in segs})
+        left = [seg for seg in ours if os.path.exists(seg)]
+        if left:
+            tool = Path(sys.executable).parent / 'fastdds'
+            if tool.is_file():
+                subprocess.run([str(tool), 'shm', 'clean'], capture_output=True, timeout=30,
+                               check=False)
+            left = [seg for seg in left if os.path.exists(seg)]
+        print(f'  shared memory: {len(ours)} Fast DDS segment(s) used, {len(left)} left '
+              'after stop' + (f': {left}' if left else ''))
 
     def _bag_summary(self) -> None:
         d = self.plan.bag_dir
