@@ -25,12 +25,13 @@ stack:
       module: headneck_mpc.mpc_node
       node_name: headneck_mpc
       package: headneck_mpc
+      parameters:
+        mode: rti                # real-time iteration (the real-time controller)
       modes:
-        realtime: {mode: realtime}
-        lockstep: {mode: lockstep, use_sim_time: true}
+        lockstep: {use_sim_time: true}   # the MPC is in lockstep when on sim time
     plant:
       module: headneck_plant.plant_node
-      node_name: headneck_plant
+      node_name: plant_node
       package: headneck_plant
       params_file: plant.yaml
       parameters:

@@ -1,0 +1,28 @@
+"""A 3 s lockstep trial over topics with the shipped stack: every tick recorded once."""
+
+from pathlib import Path
+import subprocess
+import sys
+
+from headneck_lab import bag
+from headneck_plant.testing import ros_test_env
+
+ROOT = Path(__file__).resolve().parents[1]
+DURATION = 3.0  # s, 600 ticks of 5 ms
+
+
+def test_lockstep_trial_records_every_tick(tmp_path):
+    d = tmp_path / 'bag'
+    r = subprocess.run([sys.executable, '-m', 'headneck_lab.launcher', '--stack',
+                        str(ROOT / 'config' / 'stack.yaml'), '--mode', 'lockstep',
+                        '--duration', str(DURATION), '--bag-dir', str(d), '--no-progress'],
+                       env=ros_test_env(), capture_output=True, text=True, timeout=170)
+    assert r.returncode == 0, r.stdout + r.stderr
+    counts = {t: n for t, _, n in bag.bag_summary(d)['topics']}
+    ticks = int(round(DURATION / 0.005))
+    # states x_0..x_ticks (the plant publishes the final state too), one d_k and u_k each
+    for t in ('/clock', '/headneck/joint_states', '/trunk/odom', '/trunk/accel',
+              '/headneck/torque_cmd', '/headneck/head_pose', '/headneck/head_twist'):
+        assert counts[t] == ticks + 1, (t, counts[t], r.stdout)
+    assert 'deadline misses 0' in r.stdout
+    assert ' 0 left after stop' in r.stdout
