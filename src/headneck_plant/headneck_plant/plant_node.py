@@ -225,19 +225,20 @@ class PlantNode(Node):
         self.lockstep_resend_period = p('lockstep_resend_period', 1.0, _descriptor(
             's (steady clock), lockstep: publish the current tick again after this long '
             'without progress', d, fmin=0.01, fmax=60.0)).value
-        names = {}
-        for key, default in (('joint_states_topic', '/headneck/joint_states'),
-                             ('odom_topic', '/trunk/odom'),
-                             ('head_pose_topic', '/headneck/head_pose'),
-                             ('head_twist_topic', '/headneck/head_twist'),
-                             ('markers_topic', '/headneck/markers'),
-                             ('torque_cmd_topic', '/headneck/torque_cmd'),
-                             ('perturbation_topic', '/trunk/accel')):
-            names[key] = p(key, default, _descriptor(f'topic name (default {default})',
-                                                     s)).value
-            if not names[key]:
+
+        def topic(key: str, default: str) -> str:
+            name = p(key, default, _descriptor(f'topic name (default {default})', s)).value
+            if not name:
                 raise ValueError(f'parameter {key}: empty topic name')
-        self.__dict__.update(names)
+            return name
+
+        self.joint_states_topic = topic('joint_states_topic', '/headneck/joint_states')
+        self.odom_topic = topic('odom_topic', '/trunk/odom')
+        self.head_pose_topic = topic('head_pose_topic', '/headneck/head_pose')
+        self.head_twist_topic = topic('head_twist_topic', '/headneck/head_twist')
+        self.markers_topic = topic('markers_topic', '/headneck/markers')
+        self.torque_cmd_topic = topic('torque_cmd_topic', '/headneck/torque_cmd')
+        self.perturbation_topic = topic('perturbation_topic', '/trunk/accel')
         for name, value, choices in (('mode', self.mode, MODES),
                                      ('backend', self.backend, BACKENDS)):
             if value not in choices:

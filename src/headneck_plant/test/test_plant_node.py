@@ -28,6 +28,7 @@ from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
 from headneck_plant.model import default_body_path, load_body
 from headneck_plant.node_common import (
     CLOCK_QOS, DATA_QOS, DIAGNOSTICS_QOS, joint_state_message, ns_to_stamp, stamp_to_ns)
+from headneck_plant.resources import config_path
 from headneck_plant.testing import ros_args, ros_test_env, start_node, stop_process
 
 MODULE = 'headneck_plant.plant_node'
@@ -228,7 +229,11 @@ def test_lockstep_matches_offline_integrator_and_rejects_bad_input(env, probe, t
             if k < N_TICKS:
                 x = integ.step(x, pd_torque(x[0:6], x[6:12]), perturbation(k))
         assert np.max(np.abs(x[12:15])) > 1e-3             # the trunk moved: d was applied
-        assert probe.clocks[:N_TICKS + 1] == [k * DT_NS for k in range(N_TICKS + 1)]
+        # /clock t_k for every tick, in order (tick 0 may precede the /clock match: optional)
+        probe.spin_until(lambda: N_TICKS * DT_NS in probe.clocks, 5.0, 'the last /clock',
+                         proc, log)
+        clocks = [c for c in probe.clocks if c > 0]
+        assert clocks == [k * DT_NS for k in range(1, N_TICKS + 1)]
 
         # (b) the rejections are counted by topic and reason (the state was unaffected: above)
         expected_counts = {
@@ -333,8 +338,9 @@ def test_limit_violation_stops_with_exit_code_1(env, probe, tmp_path):
                 k += 1
             probe.executor.spin_once(timeout_sec=0.02)
         code = proc.wait(10.0)
-        probe.spin_until(lambda: any(lv == DiagnosticStatus.ERROR for lv, _ in probe.diags),
-                         3.0, 'the ERROR diagnostic')
+        probe.spin_until(lambda: (any(lv == DiagnosticStatus.ERROR for lv, _ in probe.diags)
+                                  and k_fail * DT_NS in probe.states),
+                         3.0, f'the ERROR diagnostic and state {k_fail}')
     finally:
         stop_process(proc)
     text = log.read_text()
@@ -349,8 +355,12 @@ def test_limit_violation_stops_with_exit_code_1(env, probe, tmp_path):
 
 
 def test_end_time_exits_0(env, tmp_path):
-    proc, log = start_plant(env, tmp_path, {
-        'mode': 'realtime', 'end_time': 0.5, 'body_file': str(weightless_body(tmp_path))})
+    """Also loads config/plant.yaml (the shipped parameters file) first; the later -p
+    assignments override it (rcl: the last assignment wins)."""
+    log = tmp_path / 'plant.log'
+    args = ['--ros-args', '--params-file', str(config_path('plant.yaml')),
+            *ros_args({'end_time': 0.5, 'body_file': str(weightless_body(tmp_path))})[1:]]
+    proc = start_node(MODULE, args, env=env, log=log)
     try:
         code = proc.wait(20.0)
     finally:
@@ -358,6 +368,7 @@ def test_end_time_exits_0(env, tmp_path):
     text = log.read_text()
     assert code == 0, text
     assert 'end_time 0.5 s reached: 100 ticks' in text, text
+    assert 'plant realtime' in text and 'backend compiled' in text, text
 
 
 @pytest.mark.parametrize('params, needle', [
