@@ -21,6 +21,7 @@ import sys
 from typing import List, Optional, Sequence, Tuple
 
 import matplotlib
+import matplotlib.ticker
 import numpy as np
 
 from headneck_lab.experiment import read_csv, read_mcap, Trial
@@ -33,6 +34,9 @@ import matplotlib.pyplot as plt  # noqa: E402  (backend must be chosen first)
 LABELS = {'x_rh': 'head x displacement rel. trunk', 'v_rh': 'head x velocity rel. trunk',
           'pitch': 'head pitch rel. trunk', 'pitch_rate': 'head pitch rate rel. trunk'}
 """Axis titles of the head signals."""
+
+FREQ_TICKS = (0.3, 0.5, 1.0, 2.0, 4.0, 8.0)
+"""Labelled frequency ticks, Hz (the paper's band edges; plain numbers, not 3x10^-1)."""
 
 
 def figure(exp: Trial, mod: Trial, cmp: Comparison, pair: Tuple[str, str], title: str,
@@ -70,6 +74,10 @@ def figure(exp: Trial, mod: Trial, cmp: Comparison, pair: Tuple[str, str], title
         ax.legend(loc='lower left')
         for ax in axes[:, col]:
             ax.grid(True, which='both', alpha=0.3)
+        ticks = [f for f in FREQ_TICKS if fe.freqs.min() * 0.9 <= f <= fe.freqs.max() * 1.1]
+        for ax in axes[1:, col]:
+            ax.set_xticks(ticks, [f'{f:g}' for f in ticks])
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     fig.suptitle(title)
     fig.savefig(path, dpi=90)
     plt.close(fig)
