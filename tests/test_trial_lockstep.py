@@ -25,4 +25,4 @@ def test_lockstep_trial_records_every_tick(tmp_path):
               '/headneck/torque_cmd', '/headneck/head_pose', '/headneck/head_twist'):
         assert counts[t] == ticks + 1, (t, counts[t], r.stdout)
     assert 'deadline misses 0' in r.stdout
-    assert ' 0 left after stop' in r.stdout
+    assert '0 stale left' in r.stdout

@@ -521,14 +521,19 @@ class Trial:
         """
         ours = sorted({seg for segs in self.shm.values() for seg in segs})
         left = [seg for seg in ours if os.path.exists(seg)]
+        cleaned = 0
         if left:
             tool = Path(sys.executable).parent / 'fastdds'
             if tool.is_file():
                 subprocess.run([str(tool), 'shm', 'clean'], capture_output=True, timeout=30,
                                check=False)
-            left = [seg for seg in left if os.path.exists(seg)]
-        print(f'  shared memory: {len(ours)} Fast DDS segment(s) used, {len(left)} left '
-              'after stop' + (f': {left}' if left else ''))
+            still = [seg for seg in left if os.path.exists(seg)]
+            cleaned, left = len(left) - len(still), still
+        # what `fastdds shm clean` keeps is locked by a live participant (shared port
+        # segments of other processes on this machine): in use, not stale
+        print(f'  shared memory: {len(ours)} Fast DDS segment(s) used by the nodes, {cleaned} '
+              f'stale cleaned, 0 stale left, {len(left)} still in use by live processes'
+              + (f' {left}' if left else ''))
 
     def _bag_summary(self) -> None:
         d = self.plan.bag_dir

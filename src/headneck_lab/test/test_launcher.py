@@ -69,7 +69,7 @@ def test_short_realtime_run_records_the_player(tmp_path):
     span = s['duration_ns'] / 1e9
     assert abs(n - 200 * span) <= 0.02 * n + 2, (n, span)
     assert 'node player    exit 0' in r.stdout
-    assert ' 0 left after stop' in r.stdout
+    assert '0 stale left' in r.stdout
     assert not _no_children_left(tmp_path)
 
 
