@@ -12,7 +12,7 @@ import time
 from typing import Callable, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import AccelStamped
+from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
@@ -20,6 +20,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
 from headneck_plant.conventions import JOINT_NAMES, N_STATE
@@ -71,6 +72,9 @@ class Probe:
     clocks: List[int] = field(default_factory=list)
     diags: List[Tuple[int, Dict[str, str]]] = field(default_factory=list)
     receive_times: List[float] = field(default_factory=list)
+    poses: Dict[int, PoseStamped] = field(default_factory=dict)
+    twists: Dict[int, TwistStamped] = field(default_factory=dict)
+    markers: List[MarkerArray] = field(default_factory=list)
 
     def spin_until(self, done: Callable[[], bool], timeout: float, what: str,
                    proc=None, log: Optional[Path] = None) -> None:
@@ -118,6 +122,12 @@ def probe(env):
     node.create_subscription(ClockMsg, '/clock', lambda m: p.clocks.append(
         stamp_to_ns(m.clock)), CLOCK_QOS)
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, DIAGNOSTICS_QOS)
+    node.create_subscription(PoseStamped, '/headneck/head_pose', lambda m: p.poses.__setitem__(
+        stamp_to_ns(m.header.stamp), m), DATA_QOS)
+    node.create_subscription(TwistStamped, '/headneck/head_twist',
+                             lambda m: p.twists.__setitem__(stamp_to_ns(m.header.stamp), m),
+                             DATA_QOS)
+    node.create_subscription(MarkerArray, '/headneck/markers', p.markers.append, DATA_QOS)
     p.pub_cmd = node.create_publisher(JointState, '/headneck/torque_cmd', DATA_QOS)
     p.pub_accel = node.create_publisher(AccelStamped, '/trunk/accel', DATA_QOS)
     try:
@@ -209,16 +219,22 @@ def test_lockstep_matches_offline_integrator_and_rejects_bad_input(env, probe, t
             probe.pub_cmd.publish(command(t_k, tau))
             sent_tau[k] = tau
 
+        probe.spin_until(lambda: all(k * DT_NS in probe.poses and k * DT_NS in probe.twists
+                                     for k in range(1, N_TICKS + 1)), 5.0,
+                         'head pose and twist of every tick', proc, log)
         # Offline reference: the same closed loop with PlantIntegrator (the SX step).
         body = load_body(default_body_path())
-        integ = PlantIntegrator(Dynamics(body), IntegratorSettings(DT, 2))
+        dyn = Dynamics(body)
+        integ = PlantIntegrator(dyn, IntegratorSettings(DT, 2))
+        n_head, max_diff = 0, 0.0
         x = np.zeros(N_STATE)
         x[0:6] = Q0
         for k in range(N_TICKS + 1):
             q, qd = q_qd(probe.states[k * DT_NS])
-            # 1e-12: the contract's round-off bound; the C step is in fact bit-identical.
+            # 1e-12: the contract's round-off bound (online == offline)
             np.testing.assert_allclose(q, x[0:6], rtol=0, atol=1e-12, err_msg=f'q at tick {k}')
             np.testing.assert_allclose(qd, x[6:12], rtol=0, atol=1e-12, err_msg=f'qd {k}')
+            max_diff = max(max_diff, float(np.max(np.abs(np.r_[q, qd] - x[0:12]))))
             effort = np.array(probe.states[k * DT_NS].effort)
             expected = sent_tau[k - 1] if k > 0 else np.zeros(6)
             np.testing.assert_array_equal(effort, expected, err_msg=f'effort at tick {k}')
@@ -226,9 +242,35 @@ def test_lockstep_matches_offline_integrator_and_rejects_bad_input(env, probe, t
             if odom is not None:
                 p = odom.pose.pose.position
                 np.testing.assert_allclose([p.x, p.y, p.z], x[12:15], rtol=0, atol=1e-12)
+            pose, twist = probe.poses.get(k * DT_NS), probe.twists.get(k * DT_NS)
+            if pose is not None and twist is not None:
+                n_head += 1
+                kin = dyn.head_kinematics(x)
+                pp, po = pose.pose.position, pose.pose.orientation
+                tl, ta = twist.twist.linear, twist.twist.angular
+                assert pose.header.frame_id == twist.header.frame_id == 'trunk'
+                for got, want in (([pp.x, pp.y, pp.z], kin['pos']),
+                                  ([po.x, po.y, po.z, po.w], kin['quat']),
+                                  ([tl.x, tl.y, tl.z], kin['vel']),
+                                  ([ta.x, ta.y, ta.z], kin['omega_rel'])):
+                    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
             if k < N_TICKS:
                 x = integ.step(x, pd_torque(x[0:6], x[6:12]), perturbation(k))
         assert np.max(np.abs(x[12:15])) > 1e-3             # the trunk moved: d was applied
+        # Stronger than the contract: the C step is compiled without FMA contraction
+        # (plant.COMPILED_CFLAGS) and reproduces the SX step bit for bit. (With 1e-12 alone,
+        # 3 instead of 2 RK4 substeps is caught only by a factor 1.7.)
+        assert max_diff == 0.0, f'online/offline differ by {max_diff:.3g} (not bit-identical)'
+        assert n_head >= N_TICKS                             # all but perhaps tick 0
+        probe.spin_until(lambda: len(probe.markers) >= 5, 5.0, 'markers', proc, log)
+        for arr in probe.markers:                            # 30 Hz -> every 7th tick
+            assert stamp_to_ns(arr.markers[0].header.stamp) % (7 * DT_NS) == 0
+            assert [m.type for m in arr.markers] == [Marker.CYLINDER, Marker.CYLINDER,
+                                                     Marker.SPHERE]
+            assert all(m.header.frame_id == 'trunk' for m in arr.markers)
+            head = arr.markers[2].scale
+            np.testing.assert_array_equal([head.x, head.y, head.z],
+                                          2 * np.asarray(body.head.semi_axes))
         # /clock t_k for every tick, in order (tick 0 may precede the /clock match: optional)
         probe.spin_until(lambda: N_TICKS * DT_NS in probe.clocks, 5.0, 'the last /clock',
                          proc, log)
