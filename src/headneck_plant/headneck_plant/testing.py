@@ -44,12 +44,12 @@ def ros_args(params: Mapping[str, object] = (), params_file: Optional[Path] = No
              remaps: Mapping[str, str] = ()) -> List[str]:
     """Build ``--ros-args -p k:=v ... --params-file f -r a:=b`` for a node process."""
     out = ['--ros-args']
+    if params_file is not None:  # first: in rcl the last assignment wins, so -p overrides it
+        out += ['--params-file', str(params_file)]
     for k, v in dict(params).items():
         if isinstance(v, bool):
             v = 'true' if v else 'false'
         out += ['-p', f'{k}:={v}']
-    if params_file is not None:
-        out += ['--params-file', str(params_file)]
     for a, b in dict(remaps).items():
         out += ['-r', f'{a}:={b}']
     return out
