@@ -29,8 +29,10 @@ mpc:
   tau_max: [20.0, 20.0, 20.0, 20.0, 20.0, 20.0]         # N m, paper
   # Solver (ours)
   qp_iter_max: 30                  # HPIPM iterations per QP
-  qp_tol: 1.0e-8                   # HPIPM residual tolerances (stat, eq, ineq, comp)
+  qp_tol: 1.0e-6                   # HPIPM residual tolerances (stat, eq, ineq, comp), absolute
+  qp_mu0: 1.0e+4                   # HPIPM initial barrier (cost scale of the weights: 3 iterations)
   feedback_budget_ms: 4.0          # feedback longer than this -> fallback (of a 5 ms tick)
   relax_ticks: 25                  # ticks without state bounds after a failed QP
+  prepare_threads: 1               # OpenMP threads for the stage sensitivities (1 = serial)
   converged_tol: 1.0e-9            # converged (SQP) mode: step inf-norm tolerance
   converged_iter_max: 50

@@ -112,8 +112,6 @@ class MpcNode(Node):
         self._trunk: 'OrderedDict[int, np.ndarray]' = OrderedDict()   # stamp -> x[12:24]
         self._accel: 'OrderedDict[int, np.ndarray]' = OrderedDict()   # stamp -> d
         self._last_answered: Optional[Tuple[int, np.ndarray]] = None
-        self._last_x: Optional[np.ndarray] = None
-        self._last_d: Optional[np.ndarray] = None
         self.counts: Dict[str, int] = {'answered': 0, 'repeated': 0, 'skipped': 0,
                                        'rejected': 0, 'stale_perturbation': 0}
         self._reject_loggers: Dict[str, object] = {}
@@ -277,7 +275,6 @@ class MpcNode(Node):
         self.pub_cmd.publish(joint_state_message(stamp, None, None, tau))
         self.controller.prepare()
         self._last_answered = (stamp, tau)
-        self._last_x, self._last_d = x, d
         self.counts['answered'] += 1
         for buf in (self._joint, self._trunk):
             for s in [s for s in buf if s <= stamp]:
@@ -313,10 +310,6 @@ class MpcNode(Node):
 
     def _on_diagnostics(self) -> None:
         st = self.controller.stats
-        if isinstance(self.controller, RtiController) and self._last_x is not None:
-            # iteration count of the current QP, re-solved by the interpreted HPIPM (the
-            # generated solver does not report it); once per diagnostics period
-            self.controller.sample_qp_iterations(self._last_x, self._last_d)
         summary = st.summary()
         fails = st.qp_failures + st.nonfinite + st.budget_overruns
         new_fail = fails - self._diag_marks[0]

@@ -54,6 +54,11 @@ NYN = NX + 1
 """Terminal LSQ residual size: states, head pitch in world."""
 
 
+WEIGHT_FIELDS = ('w_q', 'w_qd', 'w_tau', 'w_head_pitch_world', 'wn_q', 'wn_qd',
+                 'wn_head_pitch_world')
+"""MpcSettings fields that are run-time parameters of the compiled controller."""
+
+
 class MpcConfigError(ValueError):
     """An MPC settings file has a missing or bad field; the message names the field."""
 
@@ -93,12 +98,18 @@ class MpcSettings:
             free.
         tau_min, tau_max: torque bounds, N m (paper: -20..20 on every joint).
         qp_iter_max: HPIPM iteration limit per QP (ours).
-        qp_tol: HPIPM tolerance on stationarity/equality/inequality/complementarity (ours).
+        qp_tol: HPIPM tolerance on the stationarity, equality, inequality and complementarity
+            residuals (absolute; ours: 1e-6, the torques then agree with 1e-8 to 1e-9 N m).
+        qp_mu0: HPIPM initial barrier parameter (ours: 1e4, matched to the cost scale of the
+            paper weights 1e2..1e5; measured 3 IPM iterations per RTI QP instead of 7 with the
+            HPIPM default of 10).
         feedback_budget_ms: a feedback phase longer than this is counted as a blown budget and
             its result replaced by the fallback (ours: 4 ms of the 5 ms tick; .inf = no
             budget, what the node uses in lockstep, where there is no deadline).
         relax_ticks: after an infeasible QP, solve this many ticks with the state bounds
             dropped (torque bounds only: always feasible), then restore them (ours: N).
+        prepare_threads: threads for the 25 stage sensitivities of the preparation phase
+            (1 = serial; 2 = OpenMP over the stages, worth it only with a free core).
         converged_tol: step-norm tolerance of the converged (SQP) mode.
         converged_iter_max: iteration limit of the converged (SQP) mode.
     """
@@ -121,9 +132,11 @@ class MpcSettings:
     tau_min: Tuple[float, ...] = _six(*([-20.0] * 6))
     tau_max: Tuple[float, ...] = _six(*([20.0] * 6))
     qp_iter_max: int = 30
-    qp_tol: float = 1e-8
+    qp_tol: float = 1e-6
+    qp_mu0: float = 1e4
     feedback_budget_ms: float = 4.0
     relax_ticks: int = 25
+    prepare_threads: int = 1
     converged_tol: float = 1e-9
     converged_iter_max: int = 50
 
@@ -151,7 +164,8 @@ class MpcSettings:
 
 _VECTOR_FIELDS = ('w_q', 'w_qd', 'w_tau', 'wn_q', 'wn_qd', 'q_min', 'q_max', 'qd_min', 'qd_max',
                   'tau_min', 'tau_max')
-_INT_FIELDS = ('horizon', 'substeps', 'qp_iter_max', 'relax_ticks', 'converged_iter_max')
+_INT_FIELDS = ('horizon', 'substeps', 'qp_iter_max', 'relax_ticks', 'prepare_threads',
+               'converged_iter_max')
 
 
 def _validate(s: MpcSettings) -> None:
@@ -159,7 +173,7 @@ def _validate(s: MpcSettings) -> None:
         if not (getattr(s, name) > 0 and math.isfinite(getattr(s, name))):
             raise MpcConfigError(f'mpc.{name}: must be finite and > 0, got {getattr(s, name)}')
 
-    for name in ('dt', 'qp_tol', 'converged_tol'):
+    for name in ('dt', 'qp_tol', 'qp_mu0', 'converged_tol'):
         positive(name)
     if not s.feedback_budget_ms > 0:   # inf allowed: no budget
         raise MpcConfigError(f'mpc.feedback_budget_ms: must be > 0 (or .inf), got '

@@ -29,21 +29,28 @@ counts it, and recovers on the next tick.
 
 from collections import deque
 from dataclasses import dataclass, field, replace
+import ctypes
+import hashlib
 import math
 import os
 from pathlib import Path
+import shutil
+import subprocess
+import tempfile
 import time
-from typing import Deque, Dict, Optional, Tuple
+from typing import Deque, Dict, Optional, Sequence, Tuple
 
 import casadi as ca
 import numpy as np
 
-from headneck_plant.codegen import compile_functions, DEFAULT_CFLAGS, load_compiled
+from headneck_plant.codegen import (
+    cache_dir, CodegenError, compile_functions, DEFAULT_CFLAGS, load_compiled)
 from headneck_plant.conventions import N_PERTURBATION, N_STATE, STATE_RPY_BASE
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.integrator import rk4
 from headneck_mpc.ocp import (
-    lsq_functions, MpcSettings, NB, NU, NX, NY, NYN, OcpLayout, rk4_sensitivities)
+    lsq_functions, MpcConfigError, MpcSettings, NB, NU, NX, NY, NYN, OcpLayout,
+    rk4_sensitivities, WEIGHT_FIELDS)
 
 HPIPM_MODE = 'speed_abs'
 """The only HPIPM mode that worked in generated code with CasADi 3.8.2 (``speed`` and
@@ -75,8 +82,10 @@ class ControllerStats:
         relaxed_ticks: ticks solved with the state bounds dropped.
         status: outcome of the last make_step: 'ok', 'qp_failed', 'nonfinite', 'budget',
             or 'not_started'.
-        qp_iterations: HPIPM iterations of the last sampled QP (see
-            ``RtiController.sample_qp_iterations``), -1 if never sampled.
+        qp_iterations: HPIPM iterations of the last QP (-1 before the first).
+        qp_iter_history: recent QP iteration counts, newest last.
+        qp_status: HPIPM status of the last QP (0 success, 1 max iterations, 2 min step,
+            3 NaN), -1 before the first.
         sqp_iterations: SQP iterations of the last converged solve (ConvergedController).
     """
 
@@ -91,6 +100,8 @@ class ControllerStats:
     relaxed_ticks: int = 0
     status: str = 'not_started'
     qp_iterations: int = -1
+    qp_iter_history: Deque[int] = field(default_factory=lambda: deque(maxlen=TIMES_KEPT))
+    qp_status: int = -1
     sqp_iterations: int = 0
 
     @property
@@ -106,8 +117,12 @@ class ControllerStats:
             for tag, val in (('p50', 50), ('p99', 99)):
                 out[f'{name}_{tag}'] = float(np.percentile(arr, val)) if arr.size else math.nan
             out[f'{name}_max'] = float(arr.max()) if arr.size else math.nan
+        its = np.asarray(self.qp_iter_history, dtype=float)
+        out['qp_iter_p50'] = float(np.percentile(its, 50)) if its.size else math.nan
+        out['qp_iter_max'] = float(its.max()) if its.size else math.nan
         for name in ('calls', 'qp_failures', 'nonfinite', 'budget_overruns', 'fallback_shifted',
-                     'fallback_zero', 'relaxed_ticks', 'qp_iterations', 'sqp_iterations'):
+                     'fallback_zero', 'relaxed_ticks', 'qp_iterations', 'qp_status',
+                     'sqp_iterations'):
             out[name] = getattr(self, name)
         return out
 
@@ -118,29 +133,37 @@ def _casadi_dirs() -> Tuple[str, str]:
 
 
 class _Problem:
-    """The OCP as CasADi functions, sparsities and index layout (shared by both controllers)."""
+    """The OCP as CasADi functions, sparsities and index layout (shared by both controllers).
+
+    ``prepare(w, bbar, rpy, wy, wyn) -> (H, g, A, gaps, E)``: the QP data at the linearization
+    point w (n_w) with base inputs bbar (9 x N), trunk rpy (3) and LSQ weights.
+    ``feedback(H, g, A, gaps, E, db, lbw, ubw) -> (dw, lam_x, lam_a, cost)``: the QP solved by
+    HPIPM, gaps corrected by E_k db_k, bounds lbw <= dw <= ubw.
+    """
 
     def __init__(self, settings: MpcSettings, dynamics: Dynamics) -> None:
         self.settings = settings
         self.dynamics = dynamics
         n = settings.horizon
+        nxu = NX + NU
         self.layout = OcpLayout(n)
         self.step_sens = rk4_sensitivities(dynamics, settings.dt, settings.substeps)
         self.stage_lsq, self.terminal_lsq = lsq_functions()
         self.base_input_map = dynamics.base_input.map(n)
+        parallel = 'openmp' if settings.prepare_threads > 1 else 'serial'
 
-        xbar = ca.MX.sym('xbar', NX, n + 1)
-        ubar = ca.MX.sym('ubar', NU, n)
+        w = ca.MX.sym('w', self.layout.n_w)
         bbar = ca.MX.sym('bbar', NB, n)
         rpy = ca.MX.sym('rpy', 3)
         wy = ca.MX.sym('wy', NY)
         wyn = ca.MX.sym('wyn', NYN)
-        xnext, a_all, b_all, e_all = self.step_sens.map(n, 'serial')(xbar[:, :n], ubar, bbar)
-        gaps = ca.vec(xnext - xbar[:, 1:])
-        y, jy = self.stage_lsq.map(n, 'serial')(xbar[:, :n], ubar, ca.repmat(rpy, 1, n))
-        yn, jyn = self.terminal_lsq(xbar[:, n], rpy)
+        stages = ca.reshape(w[:n * nxu], nxu, n)
+        xs, us, x_last = stages[:NX, :], stages[NX:, :], w[n * nxu:]
+        xnext, a_all, b_all, e_all = self.step_sens.map(n, parallel)(xs, us, bbar)
+        gaps = ca.vec(xnext - ca.horzcat(xs[:, 1:], x_last))
+        y, jy = self.stage_lsq.map(n, 'serial')(xs, us, ca.repmat(rpy, 1, n))
+        yn, jyn = self.terminal_lsq(x_last, rpy)
         h_blocks, g_blocks, a_rows = [], [], []
-        nxu = NX + NU
         for k in range(n):
             jk = jy[:, k * nxu:(k + 1) * nxu]
             h_blocks.append(jk.T @ ca.diag(wy) @ jk)
@@ -159,9 +182,8 @@ class _Problem:
         self.h_sparsity = hess.sparsity()
         self.a_sparsity = amat.sparsity()
         self.prepare = ca.Function(
-            'mpc_prepare', [xbar, ubar, bbar, rpy, wy, wyn],
-            [hess, grad, amat, gaps, e_all],
-            ['xbar', 'ubar', 'bbar', 'rpy', 'wy', 'wyn'], ['H', 'g', 'A', 'gaps', 'E'])
+            'mpc_prepare', [w, bbar, rpy, wy, wyn], [hess, grad, amat, gaps, e_all],
+            ['w', 'bbar', 'rpy', 'wy', 'wyn'], ['H', 'g', 'A', 'gaps', 'E'])
 
         h_in = ca.MX.sym('H', self.h_sparsity)
         a_in = ca.MX.sym('A', self.a_sparsity)
@@ -190,26 +212,121 @@ class _Problem:
         return {
             'N': n, 'nx': [NX] * (n + 1), 'nu': [NU] * n + [0], 'ng': [0] * (n + 1),
             'error_on_fail': True,
-            'hpipm': {'mode': HPIPM_MODE, 'iter_max': s.qp_iter_max, 'res_g_max': tol,
+            'hpipm': {'mode': HPIPM_MODE, 'iter_max': s.qp_iter_max, 'mu0': s.qp_mu0,
+                      'res_g_max': tol,
                       'res_b_max': tol, 'res_d_max': tol, 'res_m_max': tol},
         }
 
 
-def build_compiled(problem: _Problem) -> Tuple[ca.Function, ca.Function]:
-    """Generate C for prepare and feedback, compile (cached by source hash), load both.
+HPIPM_ARG_MARKER = '  p.hpipm_options.memsize = 0;\n'
+"""Last line CasADi 3.8.2 writes when it serializes the HPIPM options into generated code."""
 
-    Links the casadi wheel's libhpipm and libblasfeo (rpath set, so no LD_LIBRARY_PATH).
+HPIPM_ARG_MISSING = (
+    '  p.hpipm_options.dual_gap_max = 1e15;\n'
+    '  p.hpipm_options.lam0_min = 1e-9;\n'
+    '  p.hpipm_options.t0_min = 1e-9;\n'
+    '  p.hpipm_options.t0_init = 2;\n'
+    '  p.hpipm_options.update_fact_exit = 0;\n')
+"""Fields of HPIPM's d_ocp_qp_ipm_arg that CasADi 3.8.2's code generator leaves uninitialized
+(a stack struct: garbage, hence run-to-run random QP failures; this is what
+numerics-measured.md saw as "spurious failures"). Values = d_ocp_qp_ipm_arg_set_default(
+SPEED_ABS) of the wheel's libhpipm, printed by a C program against its headers, except
+update_fact_exit = 0 (ours: the factorization on exit is never used; saves one Riccati)."""
+
+
+HPIPM_ITER_MARKER = '    d_ocp_qp_ipm_get_iter(&workspace, &d->iter_count);\n'
+HPIPM_STATS_GLOBALS = 'headneck_hpipm_iter', 'headneck_hpipm_status'
+"""Exported ints of the feedback library: iterations and HPIPM status of the last QP (the
+generated solver keeps them in a private struct; the patch copies them out)."""
+
+
+def patch_hpipm_source(source: str) -> str:
+    """Complete the HPIPM options and export the last iteration count and status."""
+    if source.count(HPIPM_ARG_MARKER) != 1 or source.count(HPIPM_ITER_MARKER) != 1:
+        raise SolverBuildError('generated HPIPM code has an unexpected layout (CasADi version '
+                               'changed?): cannot initialize the HPIPM options')
+    it, status = HPIPM_STATS_GLOBALS
+    source = source.replace(HPIPM_ARG_MARKER, HPIPM_ARG_MARKER + HPIPM_ARG_MISSING)
+    source = source.replace(
+        HPIPM_ITER_MARKER, HPIPM_ITER_MARKER + f'    {it} = d->iter_count;\n'
+        f'    d_ocp_qp_ipm_get_status(&workspace, &{status});\n')
+    return f'int {it} = -1;\nint {status} = -1;\n' + source
+
+
+def _compile_source(name: str, function: ca.Function, patch, cflags: Sequence[str],
+                    extra_args: Sequence[str]) -> Path:
+    """Generate C for ``function``, apply ``patch(source) -> source``, compile with the system
+    C compiler into the codegen cache (key: hash of the patched source and flags), return the
+    library path. Same cache and compiler rules as headneck_plant.codegen, which has no hook
+    for a source patch."""
+    compiler = os.environ.get('CC', 'cc')
+    if shutil.which(compiler) is None:
+        raise CodegenError(f'C compiler {compiler!r} not found (install gcc or set CC)')
+    directory = cache_dir()
+    directory.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = ca.CodeGenerator(f'{name}.c', {'with_header': False, 'mex': False})
+        gen.add(function)
+        gen.generate(tmp + os.sep)
+        source = patch(Path(tmp, f'{name}.c').read_text())
+    key = hashlib.sha256('\0'.join([source, compiler, *cflags, *extra_args]).encode())
+    lib = directory / f'{name}_{key.hexdigest()[:16]}.so'
+    if lib.is_file():
+        return lib
+    src = lib.with_suffix('.c')
+    src.write_text(source)
+    tmp_lib = lib.with_suffix(f'.{os.getpid()}.tmp')
+    cmd = [compiler, *cflags, str(src), '-o', str(tmp_lib), *extra_args]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise CodegenError(f'{" ".join(cmd)} failed:\n{proc.stderr[-4000:]}')
+    os.replace(tmp_lib, lib)  # atomic: concurrent builders never load a half-written file
+    return lib
+
+
+def build_compiled(problem: _Problem) -> Tuple[ca.Function, ca.Function, Path]:
+    """Generate C for prepare and feedback, compile (cached by source hash), load both;
+    also returns the feedback library path (for its exported HPIPM statistics).
+
+    The feedback library links the casadi wheel's libhpipm and libblasfeo (rpath set, so no
+    LD_LIBRARY_PATH); its generated HPIPM options are completed by :func:`patch_hpipm_source`.
     """
     inc, libdir = _casadi_dirs()
     if not Path(libdir, 'libhpipm.so').is_file():
         raise SolverBuildError(f'{libdir}: libhpipm.so not found in the casadi wheel')
     extra = [f'-I{inc}', f'-L{libdir}', '-lhpipm', '-lblasfeo', f'-Wl,-rpath,{libdir}', '-lm']
+    omp = ['-fopenmp'] if problem.settings.prepare_threads > 1 else []
     # Two libraries: QP settings changes do not recompile the (slow to compile) model.
-    lib_p = compile_functions('headneck_mpc_prepare', [problem.prepare], cflags=DEFAULT_CFLAGS,
-                              extra_args=['-lm'])
-    lib_f = compile_functions('headneck_mpc_feedback', [problem.feedback],
-                              cflags=DEFAULT_CFLAGS, extra_args=extra)
-    return load_compiled(lib_p, 'mpc_prepare'), load_compiled(lib_f, 'mpc_feedback')
+    lib_p = compile_functions('headneck_mpc_prepare', [problem.prepare],
+                              cflags=(*DEFAULT_CFLAGS, *omp), extra_args=['-lm', *omp])
+    lib_f = _compile_source('headneck_mpc_feedback', problem.feedback, patch_hpipm_source,
+                            DEFAULT_CFLAGS, extra)
+    return load_compiled(lib_p, 'mpc_prepare'), load_compiled(lib_f, 'mpc_feedback'), lib_f
+
+
+class _Buffered:
+    """A CasADi Function evaluated on preallocated numpy arrays (``Function.buffer``): no
+    argument conversion per call. ``args``/``res`` are the arrays (nonzeros, column-major);
+    write into them in place. Not thread-safe."""
+
+    def __init__(self, function: ca.Function,
+                 shared_args: Optional[Dict[int, np.ndarray]] = None) -> None:
+        self.function = function
+        self.buffer, self._eval = function.buffer()
+        shared_args = shared_args or {}
+        self.args = [shared_args.get(i, np.zeros(function.nnz_in(i)))
+                     for i in range(function.n_in())]
+        self.res = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
+        for i, a in enumerate(self.args):
+            assert a.size == function.nnz_in(i) and a.flags.c_contiguous
+            self.buffer.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self.buffer.set_res(i, memoryview(r))
+
+    def __call__(self) -> int:
+        """Evaluate; returns the function's return code (0 = success)."""
+        self._eval()
+        return int(self.buffer.ret())
 
 
 class RtiController:
@@ -220,6 +337,8 @@ class RtiController:
         dynamics: the MPC's prediction model (its own body, may differ from the plant's).
         compiled: use generated C (default); False evaluates the same CasADi functions
             interpreted (slow; for debugging and tests of the formulation).
+
+    The trajectory is held as one vector w = [x0, u0, ..., x_N] (the QP layout).
     """
 
     def __init__(self, settings: MpcSettings, dynamics: Dynamics, compiled: bool = True
@@ -228,12 +347,31 @@ class RtiController:
         self.dynamics = dynamics
         self.problem = _Problem(settings, dynamics)
         self.layout = self.problem.layout
+        self._qp_iter: Optional[ctypes.c_int] = None
         if compiled:
-            self._prepare_fn, self._feedback_fn = build_compiled(self.problem)
+            self._prepare_fn, self._feedback_fn, lib_f = build_compiled(self.problem)
+            self._qp_lib = ctypes.CDLL(str(lib_f))
+            self._qp_iter = ctypes.c_int.in_dll(self._qp_lib, HPIPM_STATS_GLOBALS[0])
+            self._qp_status = ctypes.c_int.in_dll(self._qp_lib, HPIPM_STATS_GLOBALS[1])
         else:
             self._prepare_fn, self._feedback_fn = self.problem.prepare, self.problem.feedback
-        self._wy = settings.stage_weights()
-        self._wyn = settings.terminal_weights()
+        n, n_w = settings.horizon, self.layout.n_w
+        self._w = np.zeros(n_w)
+        self._b = np.zeros((n, NB))          # C order = the 9 x N column-major argument
+        self._prep = _Buffered(self._prepare_fn, {0: self._w, 1: self._b})
+        self._rpy, self._wy, self._wyn = self._prep.args[2:5]
+        self._db = np.zeros((n, NB))
+        self._lbw_buf = np.zeros(n_w)
+        self._ubw_buf = np.zeros(n_w)
+        shared = dict(enumerate(self._prep.res))
+        shared.update({5: self._db, 6: self._lbw_buf, 7: self._ubw_buf})
+        self._fb = _Buffered(self._feedback_fn, shared)
+        self._dw = self._fb.res[0]
+        self._base = _Buffered(dynamics.base_input)
+        self._x0_idx = self.layout.x_index[0]
+        self._u0_idx = self.layout.u_index[0]
+        self._wy[:] = settings.stage_weights()
+        self._wyn[:] = settings.terminal_weights()
         self._set_bounds(settings)
         self._faults: Deque[str] = deque()
         self.stats = ControllerStats()
@@ -261,23 +399,21 @@ class RtiController:
         """Change cost weights at run time (no recompilation; they are inputs of the compiled
         preparation). Keyword names are the MpcSettings weight fields: w_q, w_qd, w_tau,
         w_head_pitch_world, wn_q, wn_qd, wn_head_pitch_world. Takes effect at the next
-        prepare().
+        prepare() (or make_step after reset()).
 
         Raises:
             MpcConfigError: unknown name or bad value (named).
         """
-        allowed = ('w_q', 'w_qd', 'w_tau', 'w_head_pitch_world', 'wn_q', 'wn_qd',
-                   'wn_head_pitch_world')
-        bad = [k for k in weights if k not in allowed]
+        bad = [k for k in weights if k not in WEIGHT_FIELDS]
         if bad:
-            from headneck_mpc.ocp import MpcConfigError
-            raise MpcConfigError(f'set_weights: unknown weight(s) {bad} (allowed: {allowed})')
+            raise MpcConfigError(f'set_weights: unknown weight(s) {bad} (allowed: '
+                                 f'{WEIGHT_FIELDS})')
         conv = {k: (float(v) if k.endswith('world') else tuple(float(c) for c in v))
                 for k, v in weights.items()}
         self.settings = replace(self.settings, **conv)
-        self._wy = self.settings.stage_weights()
-        self._wyn = self.settings.terminal_weights()
-        self._prepared = None
+        self._wy[:] = self.settings.stage_weights()
+        self._wyn[:] = self.settings.terminal_weights()
+        self._prepared = False
 
     def inject_fault(self, kind: str, ticks: int = 1) -> None:
         """Testing aid: make the next ``ticks`` feedback phases fail as ``kind``
@@ -289,13 +425,9 @@ class RtiController:
     def reset(self) -> None:
         """Forget the trajectory and plan (next make_step starts from a cold, zero-torque
         guess); counters are kept."""
-        n = self.settings.horizon
-        self._xbar: Optional[np.ndarray] = None          # (N+1, 12)
-        self._ubar = np.zeros((n, NU))
-        self._bbar: Optional[np.ndarray] = None          # (N, 9)
-        self._rpy = np.zeros(3)
-        self._prepared: Optional[tuple] = None
-        self._plan: Optional[np.ndarray] = None          # (N, 6) last good torque plan
+        self._have_traj = False
+        self._prepared = False
+        self._plan: Optional[np.ndarray] = None          # w of the last good solution
         self._plan_age = 0
         self._relax_left = 0
         self.last_solution: Optional[Tuple[np.ndarray, np.ndarray]] = None
@@ -308,8 +440,10 @@ class RtiController:
         at d or taken row by row from d_preview (N, 6)."""
         n = self.settings.horizon
         if d_preview is None:
-            b = np.asarray(self.dynamics.base_input(x, d)).ravel()
-            return np.tile(b, (n, 1))
+            self._base.args[0][:] = x
+            self._base.args[1][:] = d
+            self._base()
+            return np.broadcast_to(self._base.res[0], (n, NB))
         dp = np.asarray(d_preview, dtype=float)
         if dp.shape != (n, N_PERTURBATION):
             raise ValueError(f'd_preview: expected shape ({n}, {N_PERTURBATION}), got '
@@ -330,20 +464,21 @@ class RtiController:
         return x, d
 
     def _cold_start(self, xj: np.ndarray, b: np.ndarray) -> None:
-        n = self.settings.horizon
-        self._xbar = np.tile(xj, (n + 1, 1))
-        self._ubar = np.zeros((n, NU))
-        self._bbar = b.copy()
+        lay = self.layout
+        self._w[:] = 0.0
+        self._w[lay.x_index] = xj
+        self._b[:] = b
+        self._have_traj = True
 
     def _run_prepare(self) -> None:
-        out = self._prepare_fn(self._xbar.T, self._ubar.T, self._bbar.T, self._rpy,
-                               self._wy, self._wyn)
-        self._prepared = tuple(out)
+        if self._prep() != 0:
+            raise SolverBuildError('mpc_prepare returned an error code')
+        self._prepared = True
 
     def prepare(self) -> None:
         """Preparation phase: shift the last solution by one tick and linearize about it
         (sensitivities, gaps, LSQ gradient/Hessian). Call after the command has been sent."""
-        if self._xbar is None:
+        if not self._have_traj:
             return
         t0 = time.perf_counter()
         self._shift()
@@ -351,9 +486,11 @@ class RtiController:
         self.stats.prepare_ms.append(1e3 * (time.perf_counter() - t0))
 
     def _shift(self) -> None:
-        self._xbar = np.vstack([self._xbar[1:], self._xbar[-1:]])
-        self._ubar = np.vstack([self._ubar[1:], self._ubar[-1:]])
-        self._bbar = np.vstack([self._bbar[1:], self._bbar[-1:]])
+        """Shift w and b by one stage; the last control and state are repeated."""
+        nxu = NX + NU
+        w = self._w
+        w[:-nxu] = w[nxu:].copy()     # x_N and u_{N-1} stay as they were (repeated)
+        self._b[:-1] = self._b[1:].copy()
 
     def make_step(self, x: np.ndarray, d: np.ndarray,
                   d_preview: Optional[np.ndarray] = None) -> np.ndarray:
@@ -368,11 +505,11 @@ class RtiController:
         self.stats.calls += 1
         xj = x[:NX]
         b = self.base_inputs(x, d, d_preview)
-        self._rpy = x[STATE_RPY_BASE].copy()
-        if self._xbar is None or not np.all(np.isfinite(self._xbar)):
+        if not self._have_traj:
             self._cold_start(xj, b)
-            self._prepared = None
-        if self._prepared is None:
+            self._prepared = False
+        if not self._prepared:
+            self._rpy[:] = x[STATE_RPY_BASE]
             self._run_prepare()
         fault = self._faults.popleft() if self._faults else None
         plan, age = self._plan, self._plan_age
@@ -386,46 +523,42 @@ class RtiController:
                 status = 'budget'
         if status != 'ok':
             tau = self._fallback(status, plan, age)
+        self._rpy[:] = x[STATE_RPY_BASE]   # trunk orientation for the next preparation
         self.stats.status = status
         self.stats.feedback_ms.append(1e3 * (time.perf_counter() - t0))
         return tau
 
     def _feedback(self, xj: np.ndarray, b: np.ndarray, fault: Optional[str]
                   ) -> Tuple[np.ndarray, str]:
-        lay = self.layout
-        wbar = lay.join(self._xbar, self._ubar)
+        w = self._w
         relaxed = self._relax_left > 0
-        lbw = (self._lbw_relaxed if relaxed else self._lbw) - wbar
-        ubw = (self._ubw_relaxed if relaxed else self._ubw) - wbar
-        dx0 = xj - self._xbar[0]
-        lbw[lay.x_index[0]] = dx0
-        ubw[lay.x_index[0]] = dx0
-        db = (b - self._bbar).T
-        hess, grad, amat, gaps, e_all = self._prepared
+        np.subtract(self._lbw_relaxed if relaxed else self._lbw, w, out=self._lbw_buf)
+        np.subtract(self._ubw_relaxed if relaxed else self._ubw, w, out=self._ubw_buf)
+        dx0 = xj - w[self._x0_idx]
+        self._lbw_buf[self._x0_idx] = dx0
+        self._ubw_buf[self._x0_idx] = dx0
+        np.subtract(b, self._b, out=self._db)
         if relaxed:
             self._relax_left -= 1
             self.stats.relaxed_ticks += 1
-        try:
-            if fault == 'qp_failure':
-                raise RuntimeError('injected QP failure')
-            out = self._feedback_fn(hess, grad, amat, gaps, e_all, db, lbw, ubw)
-        except RuntimeError:
+        ret = 1 if fault == 'qp_failure' else self._fb()
+        if self._qp_iter is not None and fault != 'qp_failure':
+            self.stats.qp_iterations = self._qp_iter.value
+            self.stats.qp_iter_history.append(self._qp_iter.value)
+            self.stats.qp_status = self._qp_status.value
+        if ret != 0:
             self.stats.qp_failures += 1
             self._relax_left = self.settings.relax_ticks
             return np.zeros(NU), 'qp_failed'
-        dw = np.asarray(out[0]).ravel()
-        if fault == 'nonfinite':
-            dw = dw * np.nan
-        if not np.all(np.isfinite(dw)):
+        dw = self._dw
+        if fault == 'nonfinite' or not np.isfinite(dw).all():
             self.stats.nonfinite += 1
             return np.zeros(NU), 'nonfinite'
-        w = wbar + dw
-        xs, us = lay.split(w)
-        self._xbar, self._ubar, self._bbar = xs, us, b
-        self._plan = np.clip(us, self._tau_lo, self._tau_hi)
+        w += dw
+        self._b[:] = b
+        self._plan = w.copy()
         self._plan_age = 0
-        self.last_solution = (xs, us)
-        return self._plan[0].copy(), 'ok'
+        return np.clip(w[self._u0_idx], self._tau_lo, self._tau_hi), 'ok'
 
     def _fallback(self, status: str, plan: Optional[np.ndarray], age: int) -> np.ndarray:
         """Torque when this tick's QP result is not used: the previous plan shifted by its
@@ -433,42 +566,24 @@ class RtiController:
         self._plan, self._plan_age = plan, age + 1
         if plan is not None and self._plan_age < self.settings.horizon:
             self.stats.fallback_shifted += 1
-            return plan[self._plan_age].copy()
+            return np.clip(plan[self.layout.u_index[self._plan_age]], self._tau_lo,
+                           self._tau_hi)
         self.stats.fallback_zero += 1
         self._plan = None
         if status != 'budget':
-            self._xbar = None  # no usable plan or linearization: cold start next tick
+            self._have_traj = False   # no usable plan or linearization: cold start next tick
         return np.zeros(NU)
 
-    # -- diagnostics ------------------------------------------------------------------------
+    @property
+    def last_solution(self) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+        """(X (N+1, 12), U (N, 6)) of the last successful QP step, or None."""
+        return None if self._plan is None else self.layout.split(self._plan)
 
-    def sample_qp_iterations(self, x: np.ndarray, d: np.ndarray) -> int:
-        """Solve the QP of the current preparation with the interpreted HPIPM (same options)
-        and return its iteration count (generated code does not expose it). Costs about one
-        QP; call it from a low-rate diagnostics path, not in the tick."""
-        if self._prepared is None or self._xbar is None:
-            return -1
-        x, d = self._check_inputs(x, d)
-        lay = self.layout
-        wbar = lay.join(self._xbar, self._ubar)
-        lbw, ubw = self._lbw - wbar, self._ubw - wbar
-        dx0 = x[:NX] - self._xbar[0]
-        lbw[lay.x_index[0]] = dx0
-        ubw[lay.x_index[0]] = dx0
-        b = self.base_inputs(x, d)
-        hess, grad, amat, gaps, e_all = self._prepared
-        e = np.asarray(e_all)
-        db = b - self._bbar
-        corr = np.concatenate([e[:, k * NB:(k + 1) * NB] @ db[k]
-                               for k in range(self.settings.horizon)])
-        rhs = -(np.asarray(gaps).ravel() + corr)
-        try:
-            self.problem.qp(h=hess, g=grad, a=amat, lba=rhs, uba=rhs, lbx=lbw, ubx=ubw)
-        except RuntimeError:
-            pass  # a failed QP still reports its iteration count below
-        it = int(self.problem.qp.stats().get('iter_count', -1))
-        self.stats.qp_iterations = it
-        return it
+    @last_solution.setter
+    def last_solution(self, value: None) -> None:
+        if value is not None:
+            raise ValueError('last_solution can only be cleared')
+        self._plan = None
 
 
 class ConvergedController:
@@ -539,19 +654,18 @@ class ConvergedController:
              ) -> np.ndarray:
         rti = self._rti
         x, d = rti._check_inputs(x, d)
-        if rti._xbar is not None:
+        if rti._have_traj:
             rti._shift()
         tau = np.zeros(NU)
         status = 'ok'
         for it in range(self.settings.converged_iter_max):
-            prev = None if rti._xbar is None else rti.layout.join(rti._xbar, rti._ubar)
-            rti._prepared = None
+            prev = rti._w.copy() if rti._have_traj else None
+            rti._prepared = False      # re-linearize at the current iterate
             tau = rti.make_step(x, d, d_preview)
             if rti.stats.status != 'ok':
                 status = rti.stats.status
                 break
-            new = rti.layout.join(rti._xbar, rti._ubar)
-            if prev is not None and it > 0 and np.max(np.abs(new - prev)) < \
+            if prev is not None and it > 0 and np.max(np.abs(rti._w - prev)) < \
                     self.settings.converged_tol:
                 break
         self.stats.sqp_iterations = it + 1

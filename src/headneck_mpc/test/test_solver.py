@@ -9,7 +9,9 @@ from headneck_plant.integrator import PlantIntegrator
 from perturbation_player.signals import load_profile
 from headneck_mpc.ocp import MpcSettings, prediction_dynamics
 from headneck_mpc.simulate import run_closed_loop
-from headneck_mpc.solver import ConvergedController, RtiController
+from headneck_mpc.solver import (
+    patch_hpipm_source, ConvergedController, HPIPM_ARG_MARKER, HPIPM_ITER_MARKER,
+    RtiController, SolverBuildError)
 
 DT = 0.005
 SETTINGS = replace(MpcSettings(), feedback_budget_ms=1e9)
@@ -78,7 +80,11 @@ def test_stable_under_the_four_bandwidth_multisines(ctrl, dyn, profile):
     assert np.max(np.abs(res.head_pitch)) < 0.2
     assert np.max(np.abs(res.x[:, [1, 2, 4, 5]])) < 1e-9
     assert np.std(res.head_pitch) > 1e-4    # and the perturbation does move the head
-    assert ctrl.stats.fallbacks == 0
+    assert ctrl.stats.fallbacks == 0 and ctrl.stats.qp_failures == 0
+    # every QP converged (HPIPM status 0) in few interior-point iterations (measured 2-3 with
+    # mu0 = 1e4; 8 would mean the tuned barrier start no longer fits the problem)
+    its = np.array(ctrl.stats.qp_iter_history)[-len(d):]
+    assert ctrl.stats.qp_status == 0 and 1 <= its.max() <= 8
 
 
 def test_fallback_on_injected_failures_and_recovery(ctrl, dyn):
@@ -190,3 +196,11 @@ def test_sqp_converged_matches_ipopt(dyn):
     u_ipopt = ipopt.make_step(x, d)
     assert ipopt.stats.status == 'ok'
     np.testing.assert_allclose(u_sqp, u_ipopt, rtol=0, atol=1e-6)
+
+
+def test_hpipm_source_patch_is_checked():
+    with pytest.raises(SolverBuildError, match='unexpected layout'):
+        patch_hpipm_source('int main(void) { return 0; }')
+    src = (HPIPM_ARG_MARKER + HPIPM_ITER_MARKER)
+    out = patch_hpipm_source(src)
+    assert 'dual_gap_max' in out and 't0_init' in out and 'headneck_hpipm_iter =' in out
