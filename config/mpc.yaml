@@ -33,6 +33,7 @@ mpc:
   qp_mu0: 1.0e+4                   # HPIPM initial barrier (cost scale of the weights: 3 iterations)
   feedback_budget_ms: 4.0          # feedback longer than this -> fallback (of a 5 ms tick)
   relax_ticks: 25                  # ticks without state bounds after a failed QP
-  prepare_threads: 1               # OpenMP threads for the stage sensitivities (1 = serial)
+  prepare_openmp: true             # stage sensitivities in an OpenMP loop (ours: 2 cores,
+                                   #   preparation 1.2 -> 0.7 ms, identical results)
   converged_tol: 1.0e-9            # converged (SQP) mode: step inf-norm tolerance
   converged_iter_max: 50

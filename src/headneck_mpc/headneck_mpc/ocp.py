@@ -108,8 +108,10 @@ class MpcSettings:
             budget, what the node uses in lockstep, where there is no deadline).
         relax_ticks: after an infeasible QP, solve this many ticks with the state bounds
             dropped (torque bounds only: always feasible), then restore them (ours: N).
-        prepare_threads: threads for the 25 stage sensitivities of the preparation phase
-            (1 = serial; 2 = OpenMP over the stages, worth it only with a free core).
+        prepare_openmp: compute the N stage sensitivities of the preparation phase in an
+            OpenMP parallel loop (threads: OpenMP's default, OMP_NUM_THREADS or all cores).
+            Ours: true; on the 2-core target it cuts the preparation from 1.2 to 0.7 ms
+            (numbers in the benchmark) with identical results (stages are independent).
         converged_tol: step-norm tolerance of the converged (SQP) mode.
         converged_iter_max: iteration limit of the converged (SQP) mode.
     """
@@ -136,7 +138,7 @@ class MpcSettings:
     qp_mu0: float = 1e4
     feedback_budget_ms: float = 4.0
     relax_ticks: int = 25
-    prepare_threads: int = 1
+    prepare_openmp: bool = True
     converged_tol: float = 1e-9
     converged_iter_max: int = 50
 
@@ -164,8 +166,8 @@ class MpcSettings:
 
 _VECTOR_FIELDS = ('w_q', 'w_qd', 'w_tau', 'wn_q', 'wn_qd', 'q_min', 'q_max', 'qd_min', 'qd_max',
                   'tau_min', 'tau_max')
-_INT_FIELDS = ('horizon', 'substeps', 'qp_iter_max', 'relax_ticks', 'prepare_threads',
-               'converged_iter_max')
+_INT_FIELDS = ('horizon', 'substeps', 'qp_iter_max', 'relax_ticks', 'converged_iter_max')
+_BOOL_FIELDS = ('prepare_openmp',)
 
 
 def _validate(s: MpcSettings) -> None:
@@ -240,6 +242,10 @@ def settings_from_dict(tree: Mapping[str, Any], where: str = 'mpc') -> MpcSettin
             if not isinstance(value, (list, tuple)):
                 raise MpcConfigError(f'{path}: expected a list of {N_Q} numbers, got {value!r}')
             kwargs[key] = tuple(_parse_number(v, f'{path}[{i}]') for i, v in enumerate(value))
+        elif key in _BOOL_FIELDS:
+            if not isinstance(value, bool):
+                raise MpcConfigError(f'{path}: expected true or false, got {value!r}')
+            kwargs[key] = value
         elif key in _INT_FIELDS:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise MpcConfigError(f'{path}: expected an integer, got {value!r}')

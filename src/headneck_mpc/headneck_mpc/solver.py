@@ -150,7 +150,7 @@ class _Problem:
         self.step_sens = rk4_sensitivities(dynamics, settings.dt, settings.substeps)
         self.stage_lsq, self.terminal_lsq = lsq_functions()
         self.base_input_map = dynamics.base_input.map(n)
-        parallel = 'openmp' if settings.prepare_threads > 1 else 'serial'
+        parallel = 'openmp' if settings.prepare_openmp else 'serial'
 
         w = ca.MX.sym('w', self.layout.n_w)
         bbar = ca.MX.sym('bbar', NB, n)
@@ -295,7 +295,7 @@ def build_compiled(problem: _Problem) -> Tuple[ca.Function, ca.Function, Path]:
     if not Path(libdir, 'libhpipm.so').is_file():
         raise SolverBuildError(f'{libdir}: libhpipm.so not found in the casadi wheel')
     extra = [f'-I{inc}', f'-L{libdir}', '-lhpipm', '-lblasfeo', f'-Wl,-rpath,{libdir}', '-lm']
-    omp = ['-fopenmp'] if problem.settings.prepare_threads > 1 else []
+    omp = ['-fopenmp'] if problem.settings.prepare_openmp else []
     # Two libraries: QP settings changes do not recompile the (slow to compile) model.
     lib_p = compile_functions('headneck_mpc_prepare', [problem.prepare],
                               cflags=(*DEFAULT_CFLAGS, *omp), extra_args=['-lm', *omp])

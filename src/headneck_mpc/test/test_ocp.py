@@ -47,6 +47,7 @@ def test_defaults_are_the_paper_weights_and_file_matches():
     ({'dt': 'fast'}, 'dt'),
     ({'weights': 1}, 'weights'),
     ({'tau_max': ['.inf'] * 6}, 'tau_min/tau_max'),
+    ({'prepare_openmp': 2}, 'prepare_openmp'),
 ])
 def test_bad_settings_name_the_field(tree, field):
     with pytest.raises(MpcConfigError, match=field.replace('[', r'\[').replace(']', r'\]')):

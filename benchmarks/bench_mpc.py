@@ -1,0 +1,192 @@
+"""Real-time NMPC benchmark: RTI closed loop vs a converged controller and IPOPT, in-process.
+
+One closed loop of ``--seconds`` (default 10 s = 2000 ticks) on a perturbation profile
+(default ``ap_0p3_4p0``, the paper's 0.3-4 Hz AP multisine, from ``--start`` s on, i.e. after
+its fade-in), paper weights (config/mpc.yaml), plant (``PlantIntegrator``, compiled) and MPC
+in one process, tick order as the stack: make_step (feedback) -> prepare -> plant step.
+
+Measured:
+
+- ``feedback_ms``, ``prepare_ms``, ``total_ms`` (feedback + prepare of the same tick): p50, p99,
+  max over all ticks but the first (cold start: it linearizes inside the feedback). Max is
+  reported separately because the machine shows isolated host stalls
+  (../shared/docs/numerics-measured.md); ``over_5ms`` counts ticks longer than dt.
+- ``qp_iterations`` of every HPIPM call (generated code, exported counter).
+- ``ipopt_ms``: IPOPT (exact Hessian, tol 1e-10, warm-started from its own previous
+  solution) on every ``--ipopt-every``-th state of the RTI loop; ``speedup_vs_ipopt`` =
+  median IPOPT time / median RTI total time (same run); ``ipopt_vs_rti_torque`` = max |u|
+  difference at those states.
+- ``rms_diff_vs_converged``: the same closed loop with the OCP solved to convergence every
+  tick (Gauss-Newton SQP on the same compiled functions, ``ConvergedController``); relative
+  RMS difference per signal (head pitch, head x relative to trunk, each torque) over the
+  first ``--converged-seconds``.
+- Closed-loop RMS of head pitch (rad) and head x (m) relative to the trunk
+  (``Dynamics.head``: angles[0], displacement[0]).
+
+Usage (repository root, development shell; do not run on a loaded machine)::
+
+    python benchmarks/bench_mpc.py [--seconds 10] [--profile ap_0p3_4p0] [--ipopt-every 20]
+        [--converged-seconds 10] [--openmp on|off] [--output PATH]
+
+Prints the JSON; the last line printed is the path of the saved JSON (default
+bench_results/bench_mpc.json under the repository root).
+"""
+
+import argparse
+from dataclasses import asdict, replace
+import json
+import math
+import os
+from pathlib import Path
+import platform
+import time
+from typing import Dict, Sequence
+
+import numpy as np
+
+from headneck_plant.dynamics import Dynamics
+from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
+from headneck_plant.model import default_body_path, load_body
+from headneck_plant.resources import config_path
+from headneck_mpc.ocp import load_mpc_settings, prediction_dynamics
+from headneck_mpc.simulate import run_closed_loop
+from headneck_mpc.solver import ConvergedController, RtiController
+from perturbation_player.signals import load_profile
+
+ROOT = Path(__file__).resolve().parents[1]
+DT = 0.005
+
+
+def _pct(values: Sequence[float]) -> Dict[str, float]:
+    arr = np.asarray(values, dtype=float)
+    if arr.size == 0:
+        return {'p50': math.nan, 'p99': math.nan, 'max': math.nan, 'n': 0}
+    return {'p50': float(np.percentile(arr, 50)), 'p99': float(np.percentile(arr, 99)),
+            'max': float(arr.max()), 'mean': float(arr.mean()), 'n': int(arr.size)}
+
+
+def _rms(v: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(v))))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--seconds', type=float, default=10.0, help='closed-loop length, s')
+    parser.add_argument('--start', type=float, default=2.0,
+                        help='s into the profile where the run starts (after the fade-in)')
+    parser.add_argument('--profile', default='ap_0p3_4p0', help='perturbation profile')
+    parser.add_argument('--ipopt-every', type=int, default=20,
+                        help='IPOPT on every n-th RTI state (0 = skip IPOPT)')
+    parser.add_argument('--converged-seconds', type=float, default=10.0,
+                        help='length of the converged closed loop for the RMS difference')
+    parser.add_argument('--openmp', choices=('on', 'off'), default=None,
+                        help='override mpc.prepare_openmp (stage sensitivities in parallel)')
+    parser.add_argument('--config', type=Path, default=None, help='MPC settings YAML')
+    parser.add_argument('--output', type=Path, default=ROOT / 'bench_results' / 'bench_mpc.json')
+    args = parser.parse_args()
+    n_ticks = int(round(args.seconds / DT))
+    if n_ticks < 2:
+        parser.error('--seconds must give at least 2 ticks')
+
+    settings = load_mpc_settings(args.config or config_path('mpc.yaml', 'headneck_mpc'))
+    if args.openmp is not None:
+        settings = replace(settings, prepare_openmp=args.openmp == 'on')
+    # No feedback budget in the benchmark: a host stall must show up in the timings, not
+    # change the trajectory that the RMS difference compares.
+    settings = replace(settings, feedback_budget_ms=math.inf)
+    dyn = prediction_dynamics(settings)
+    plant_dyn = Dynamics(load_body(default_body_path()))
+    t0 = time.perf_counter()
+    rti = RtiController(settings, dyn)
+    build_s = time.perf_counter() - t0
+    plant = PlantIntegrator(plant_dyn, IntegratorSettings(DT, 2), compiled=True)
+
+    samples = load_profile(args.profile).samples(DT)
+    k0 = int(round(args.start / DT))
+    d = samples[k0:k0 + n_ticks]
+    if len(d) < n_ticks:
+        parser.error(f'profile {args.profile} has only {len(samples) - k0} samples after '
+                     f'--start')
+    ipopt = (ConvergedController(settings, dyn, method='ipopt') if args.ipopt_every > 0
+             else None)
+
+    x = np.zeros(24)
+    xs = np.empty((n_ticks + 1, 24))
+    us = np.empty((n_ticks, 6))
+    xs[0] = x
+    fb, prep, ipopt_ms, ipopt_du = [], [], [], []
+    clock = time.perf_counter
+    for k in range(n_ticks):
+        t_a = clock()
+        u = rti.make_step(x, d[k])
+        t_b = clock()
+        rti.prepare()
+        t_c = clock()
+        fb.append(1e3 * (t_b - t_a))
+        prep.append(1e3 * (t_c - t_b))
+        us[k] = u
+        if ipopt is not None and k > 0 and k % args.ipopt_every == 0:
+            t_i = clock()
+            u_i = ipopt.make_step(x, d[k])
+            ipopt_ms.append(1e3 * (clock() - t_i))
+            ipopt_du.append(float(np.max(np.abs(u_i - u))))
+        x = plant.step(x, u, d[k])
+        xs[k + 1] = x
+    heads = [plant_dyn.head_kinematics(xk) for xk in xs]
+    pitch = np.array([h['angles'][0] for h in heads])
+    head_x = np.array([h['displacement'][0] for h in heads])
+    total = np.asarray(fb) + np.asarray(prep)
+
+    n_conv = min(n_ticks, int(round(args.converged_seconds / DT)))
+    conv = ConvergedController(settings, dyn)
+    t0 = time.perf_counter()
+    ref = run_closed_loop(conv, plant_dyn, np.zeros(24), d[:n_conv], plant=plant)
+    conv_s = time.perf_counter() - t0
+    rms_diff = {
+        'head_pitch': _rms(pitch[:n_conv + 1] - ref.head_pitch) / _rms(ref.head_pitch),
+        'head_x': _rms(head_x[:n_conv + 1] - ref.head_x) / _rms(ref.head_x),
+    }
+    for j in range(6):
+        if _rms(ref.u[:, j]) > 1e-9:
+            rms_diff[f'tau_{j}'] = _rms(us[:n_conv, j] - ref.u[:, j]) / _rms(ref.u[:, j])
+    its = np.asarray(rti.stats.qp_iter_history, dtype=int)[-n_ticks:]
+    ipopt_p50 = float(np.median(ipopt_ms)) if ipopt_ms else math.nan
+    summary = {
+        'benchmark': 'mpc_rti_closed_loop',
+        'profile': args.profile, 'start_s': args.start, 'ticks': n_ticks, 'dt': DT,
+        'settings': {k: (list(v) if isinstance(v, tuple) else v)
+                     for k, v in asdict(settings).items()},
+        'build_s': build_s,
+        'feedback_ms': _pct(fb[1:]),
+        'prepare_ms': _pct(prep[1:]),
+        'total_ms': _pct(total[1:]),
+        'over_5ms': int(np.sum(total[1:] > 1e3 * DT)),
+        'first_tick_ms': {'feedback': fb[0], 'prepare': prep[0]},
+        'qp_iterations': {'p50': float(np.median(its)), 'max': int(its.max()),
+                          'histogram': np.bincount(its).tolist()},
+        'qp_failures': rti.stats.qp_failures, 'fallbacks': rti.stats.fallbacks,
+        'ipopt_ms': _pct(ipopt_ms),
+        'ipopt_every': args.ipopt_every,
+        'speedup_vs_ipopt': ipopt_p50 / float(np.median(total[1:])),
+        'speedup_vs_ipopt_feedback_only': ipopt_p50 / float(np.median(fb[1:])),
+        'ipopt_vs_rti_torque_max_abs': max(ipopt_du) if ipopt_du else math.nan,
+        'rms_diff_vs_converged': rms_diff,
+        'converged_ticks': n_conv, 'converged_s': conv_s,
+        'converged_sqp_iterations_last': conv.stats.sqp_iterations,
+        'rms': {'head_pitch_rad': _rms(pitch), 'head_x_m': _rms(head_x),
+                'converged_head_pitch_rad': _rms(ref.head_pitch),
+                'converged_head_x_m': _rms(ref.head_x)},
+        'max_abs_torque': float(np.max(np.abs(us))),
+        'targets': {'feedback_p99_ms': 1.0, 'total_p99_ms': 1.5, 'speedup_vs_ipopt': 300.0},
+        'machine': {'platform': platform.platform(), 'python': platform.python_version(),
+                    'cpus': os.cpu_count(), 'loadavg_1m': os.getloadavg()[0]},
+    }
+    text = json.dumps(summary, indent=2)
+    print(text)
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    args.output.write_text(text + '\n')
+    print(args.output)
+
+
+if __name__ == '__main__':
+    main()
