@@ -33,7 +33,7 @@ mpc:
   qp_mu0: 1.0e+4                   # HPIPM initial barrier (cost scale of the weights: 3 iterations)
   feedback_budget_ms: 4.0          # feedback longer than this -> fallback (of a 5 ms tick)
   relax_ticks: 25                  # ticks without state bounds after a failed QP
-  prepare_openmp: true             # stage sensitivities in an OpenMP loop (ours: 2 cores,
-                                   #   preparation 1.2 -> 0.7 ms, identical results)
+  prepare_openmp: false            # stage sensitivities in an OpenMP loop: 1.2 -> 0.7 ms
+                                   #   in-process, but starves the stack on 2 cores (ours)
   converged_tol: 1.0e-9            # converged (SQP) mode: step inf-norm tolerance
   converged_iter_max: 50

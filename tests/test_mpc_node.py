@@ -195,3 +195,47 @@ def test_mpc_node_bad_config_exits_2(env, tmp_path: Path):
         stop_process(proc)
     assert code == 2
     assert 'mpc.horizon' in log.read_text()
+
+
+def test_mpc_node_answers_the_realtime_plant(env, offline, tmp_path: Path):
+    """Real time: plant on its 200 Hz wall timer, the MPC answers on arrival of each state.
+
+    Wiring only, on purpose: on a shared 2-core machine the MPC node (about 3 ms per state
+    under load) misses some 5 ms deadlines; each miss delays a command by one tick and the
+    paper-weight controller has little delay margin, so closed-loop stability in real time is
+    a benchmark question (coordinator), not a unit-test assertion. Checked over the first
+    100 commands: at least 80 % of the states after the first command are answered, every
+    command carries the stamp of a published state, effort only, no fallback.
+    """
+    probe = Probe(env)
+    procs = {}
+    try:
+        plant_log, mpc_log = tmp_path / 'plant.log', tmp_path / 'mpc.log'
+        procs['mpc'] = (start_node('headneck_mpc.mpc_node', ros_args(
+            {'diagnostics_rate': 5.0}), env=env, log=mpc_log), mpc_log)
+        node = probe.node
+        probe.spin_until(lambda: node.count_subscribers('/headneck/joint_states') >= 2
+                         and node.count_publishers('/headneck/torque_cmd') >= 1,
+                         MATCH_TIMEOUT, 'the MPC node endpoints', procs)
+        procs['plant'] = (start_node('headneck_plant.plant_node', ros_args(
+            {'mode': 'realtime', 'end_time': 0.0, 'marker_rate': 0.0}), env=env,
+            log=plant_log), plant_log)
+        probe.spin_until(lambda: len(probe.commands) >= 100, MATCH_TIMEOUT,
+                         '100 realtime commands', procs)
+        probe.spin_until(lambda: probe.diags and int(probe.diags[-1]['answered']) >= 100,
+                         5.0, 'MPC diagnostics', procs)
+    finally:
+        for proc, _ in procs.values():
+            stop_process(proc)
+        probe.close()
+    first = min(probe.commands)
+    last = sorted(probe.commands)[99]
+    stamps = [s for s in sorted(probe.states) if first <= s <= last]
+    answered = [s for s in stamps if s in probe.commands]
+    assert len(answered) >= 0.8 * len(stamps), (len(answered), len(stamps))
+    assert set(probe.commands) <= set(probe.states)
+    for msg in probe.commands.values():
+        assert len(msg.effort) == 6 and not msg.position and not msg.velocity
+    diag = probe.diags[-1]
+    assert diag['clock'] == 'realtime'
+    assert int(diag['fallback_shifted']) == 0 and int(diag['fallback_zero']) == 0

@@ -110,8 +110,11 @@ class MpcSettings:
             dropped (torque bounds only: always feasible), then restore them (ours: N).
         prepare_openmp: compute the N stage sensitivities of the preparation phase in an
             OpenMP parallel loop (threads: OpenMP's default, OMP_NUM_THREADS or all cores).
-            Ours: true; on the 2-core target it cuts the preparation from 1.2 to 0.7 ms
-            (numbers in the benchmark) with identical results (stages are independent).
+            Identical results (stages are independent). Ours: false. In-process on an idle
+            2-core machine it cuts the preparation from 1.2 to 0.7 ms, but libgomp's
+            spinning worker then takes the second core from the plant and player processes:
+            measured in the real-time stack test, the MPC fell 50 ms behind and the plant
+            fell over (PASSIVE waiting loses the gain).
         converged_tol: step-norm tolerance of the converged (SQP) mode.
         converged_iter_max: iteration limit of the converged (SQP) mode.
     """
@@ -138,7 +141,7 @@ class MpcSettings:
     qp_mu0: float = 1e4
     feedback_budget_ms: float = 4.0
     relax_ticks: int = 25
-    prepare_openmp: bool = True
+    prepare_openmp: bool = False
     converged_tol: float = 1e-9
     converged_iter_max: int = 50
 

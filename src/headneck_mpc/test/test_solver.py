@@ -204,3 +204,26 @@ def test_hpipm_source_patch_is_checked():
     src = (HPIPM_ARG_MARKER + HPIPM_ITER_MARKER)
     out = patch_hpipm_source(src)
     assert 'dual_gap_max' in out and 't0_init' in out and 'headneck_hpipm_iter =' in out
+
+
+def test_head_in_space_output_term_keeps_the_head_upright_in_the_world(ctrl, dyn):
+    """Trunk pitched forward 0.1 rad at rest: without the optional output term the MPC holds
+    the joints near 0 (head pitched 0.1 rad in the world); with a head-in-space weight it
+    extends the neck so that the head pitch in the world shrinks (runtime weight, no
+    recompilation)."""
+    x0 = np.zeros(24)
+    x0[19] = 0.1        # trunk rpy pitch, rad
+    d = np.zeros((300, 6))
+
+    def world_pitch(res):
+        rel = res.head_pitch[-1]
+        return rel + 0.1   # trunk pitch + head pitch relative to trunk (sagittal plane)
+
+    ctrl.reset()
+    off = run_closed_loop(ctrl, dyn, x0, d)
+    ctrl.reset()
+    ctrl.set_weights(w_head_pitch_world=1e6, wn_head_pitch_world=1e6)
+    on = run_closed_loop(ctrl, dyn, x0, d)
+    ctrl.set_weights(w_head_pitch_world=0.0, wn_head_pitch_world=0.0)
+    assert abs(world_pitch(on)) < 0.5 * abs(world_pitch(off))
+    assert ctrl.stats.fallbacks == 0
