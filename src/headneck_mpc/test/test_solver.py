@@ -10,8 +10,8 @@ from perturbation_player.signals import load_profile
 from headneck_mpc.ocp import MpcSettings, prediction_dynamics
 from headneck_mpc.simulate import run_closed_loop
 from headneck_mpc.solver import (
-    patch_hpipm_source, ConvergedController, HPIPM_ARG_MARKER, HPIPM_ITER_MARKER,
-    RtiController, SolverBuildError)
+    ControllerStats, ConvergedController, HPIPM_ARG_MARKER, HPIPM_ITER_MARKER,
+    patch_hpipm_source, RtiController, SolverBuildError)
 
 DT = 0.005
 SETTINGS = replace(MpcSettings(), feedback_budget_ms=1e9)
@@ -32,6 +32,7 @@ def rti(dyn):
 @pytest.fixture()
 def ctrl(rti):
     rti.reset()
+    rti.stats = ControllerStats()    # counters per test (the compiled controller is shared)
     rti.set_weights(**{k: getattr(SETTINGS, k) for k in ('w_q', 'w_qd', 'w_tau')})
     return rti
 
