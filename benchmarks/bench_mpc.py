@@ -20,6 +20,8 @@ Measured:
   tick (Gauss-Newton SQP on the same compiled functions, ``ConvergedController``); relative
   RMS difference per signal (head pitch, head x relative to trunk, each torque) over the
   first ``--converged-seconds``.
+- ``preparation_variant``: the same RTI loop with ``prepare_openmp`` toggled (timings and
+  the largest state difference, which must be round-off).
 - Closed-loop RMS of head pitch (rad) and head x (m) relative to the trunk
   (``Dynamics.head``: angles[0], displacement[0]).
 
@@ -69,6 +71,35 @@ def _rms(v: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(v))))
 
 
+def _rti_loop(rti, plant, d, ipopt, every):
+    """One closed loop; returns states, torques, per-tick feedback and prepare times (ms) and
+    the IPOPT times and torque differences at every ``every``-th state."""
+    n_ticks = len(d)
+    x = np.zeros(24)
+    xs = np.empty((n_ticks + 1, 24))
+    us = np.empty((n_ticks, 6))
+    xs[0] = x
+    fb, prep, ipopt_ms, ipopt_du = [], [], [], []
+    clock = time.perf_counter
+    for k in range(n_ticks):
+        t_a = clock()
+        u = rti.make_step(x, d[k])
+        t_b = clock()
+        rti.prepare()
+        t_c = clock()
+        fb.append(1e3 * (t_b - t_a))
+        prep.append(1e3 * (t_c - t_b))
+        us[k] = u
+        if ipopt is not None and k > 0 and k % every == 0:
+            t_i = clock()
+            u_i = ipopt.make_step(x, d[k])
+            ipopt_ms.append(1e3 * (clock() - t_i))
+            ipopt_du.append(float(np.max(np.abs(u_i - u))))
+        x = plant.step(x, u, d[k])
+        xs[k + 1] = x
+    return xs, us, fb, prep, ipopt_ms, ipopt_du
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=10.0, help='closed-loop length, s')
@@ -109,29 +140,14 @@ def main() -> None:
                      f'--start')
     ipopt = (ConvergedController(settings, dyn, method='ipopt') if args.ipopt_every > 0
              else None)
-
-    x = np.zeros(24)
-    xs = np.empty((n_ticks + 1, 24))
-    us = np.empty((n_ticks, 6))
-    xs[0] = x
-    fb, prep, ipopt_ms, ipopt_du = [], [], [], []
-    clock = time.perf_counter
-    for k in range(n_ticks):
-        t_a = clock()
-        u = rti.make_step(x, d[k])
-        t_b = clock()
-        rti.prepare()
-        t_c = clock()
-        fb.append(1e3 * (t_b - t_a))
-        prep.append(1e3 * (t_c - t_b))
-        us[k] = u
-        if ipopt is not None and k > 0 and k % args.ipopt_every == 0:
-            t_i = clock()
-            u_i = ipopt.make_step(x, d[k])
-            ipopt_ms.append(1e3 * (clock() - t_i))
-            ipopt_du.append(float(np.max(np.abs(u_i - u))))
-        x = plant.step(x, u, d[k])
-        xs[k + 1] = x
+    xs, us, fb, prep, ipopt_ms, ipopt_du = _rti_loop(rti, plant, d, ipopt, args.ipopt_every)
+    # The same loop with the other preparation variant (OpenMP on/off), timings only.
+    other = replace(settings, prepare_openmp=not settings.prepare_openmp)
+    xs_o, _, fb_o, prep_o, _, _ = _rti_loop(RtiController(other, dyn), plant, d, None, 0)
+    variant = {'prepare_openmp': other.prepare_openmp, 'feedback_ms': _pct(fb_o[1:]),
+               'prepare_ms': _pct(prep_o[1:]),
+               'total_ms': _pct((np.asarray(fb_o) + np.asarray(prep_o))[1:]),
+               'max_abs_state_diff': float(np.max(np.abs(xs_o - xs)))}
     heads = [plant_dyn.head_kinematics(xk) for xk in xs]
     pitch = np.array([h['angles'][0] for h in heads])
     head_x = np.array([h['displacement'][0] for h in heads])
@@ -161,6 +177,7 @@ def main() -> None:
         'prepare_ms': _pct(prep[1:]),
         'total_ms': _pct(total[1:]),
         'over_5ms': int(np.sum(total[1:] > 1e3 * DT)),
+        'preparation_variant': variant,
         'first_tick_ms': {'feedback': fb[0], 'prepare': prep[0]},
         'qp_iterations': {'p50': float(np.median(its)), 'max': int(its.max()),
                           'histogram': np.bincount(its).tolist()},
@@ -174,6 +191,8 @@ def main() -> None:
         'converged_ticks': n_conv, 'converged_s': conv_s,
         'converged_sqp_iterations_last': conv.stats.sqp_iterations,
         'rms': {'head_pitch_rad': _rms(pitch), 'head_x_m': _rms(head_x),
+                'head_pitch_rad_converged_stretch': _rms(pitch[:n_conv + 1]),
+                'head_x_m_converged_stretch': _rms(head_x[:n_conv + 1]),
                 'converged_head_pitch_rad': _rms(ref.head_pitch),
                 'converged_head_x_m': _rms(ref.head_x)},
         'max_abs_torque': float(np.max(np.abs(us))),
