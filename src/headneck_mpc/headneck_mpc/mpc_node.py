@@ -67,6 +67,13 @@ SPIN_TIMEOUT = 0.1
 PENDING_KEPT = 50
 """States/perturbations kept while waiting for their partners (ours: 0.25 s of ticks)."""
 
+REALTIME_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.VOLATILE)
+"""Real time, joint states and odometry: only the newest state is worth answering; a deeper
+queue lets a briefly slow MPC fall behind by the whole queue (measured: 10 x 5 ms = 50 ms,
+every command stale). Lockstep keeps DATA_QOS (one state in flight, nothing is dropped)."""
+
 PREDICTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                             reliability=ReliabilityPolicy.BEST_EFFORT,
                             durability=DurabilityPolicy.VOLATILE)
@@ -123,9 +130,10 @@ class MpcNode(Node):
                                                PREDICTION_QOS)
                          if self.publish_prediction else None)
         self._guard = self.create_guard_condition(self._on_tick)
+        state_qos = DATA_QOS if self.lockstep else REALTIME_STATE_QOS
         self.create_subscription(JointState, self.joint_states_topic, self._on_joint_state,
-                                 DATA_QOS)
-        self.create_subscription(Odometry, self.odom_topic, self._on_odom, DATA_QOS)
+                                 state_qos)
+        self.create_subscription(Odometry, self.odom_topic, self._on_odom, state_qos)
         self.create_subscription(AccelStamped, self.perturbation_topic, self._on_accel,
                                  DATA_QOS)
         self.create_timer(1.0 / self.diagnostics_rate, self._on_diagnostics, clock=self.steady)
@@ -205,7 +213,7 @@ class MpcNode(Node):
             return
         xj = np.concatenate([arrays['position'], arrays['velocity']])
         self._store(self._joint, stamp, xj)
-        self._guard.trigger()
+        self._trigger_if_ready(stamp)
 
     def _on_odom(self, msg: Odometry) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
@@ -217,7 +225,7 @@ class MpcNode(Node):
         if not self._stamp_ok(self.odom_topic, stamp):
             return
         self._store(self._trunk, stamp, trunk)
-        self._guard.trigger()
+        self._trigger_if_ready(stamp)
 
     def _on_accel(self, msg: AccelStamped) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
@@ -231,23 +239,35 @@ class MpcNode(Node):
             self._reject(self.perturbation_topic, f'stamp {stamp} ns not newer than the last')
             return
         self._store(self._accel, stamp, d)
-        self._guard.trigger()
+        if self._joint:
+            self._trigger_if_ready(next(reversed(self._joint)))
+
+    def _trigger_if_ready(self, stamp: int) -> None:
+        """Wake the tick only when state ``stamp`` can be answered: one executor round trip
+        per tick instead of one per message (rclpy's wait-set rebuild costs ~0.1-0.3 ms
+        each, enough to make the node fall behind at 200 Hz on a loaded machine)."""
+        if stamp in self._joint and stamp in self._trunk and (
+                self._perturbation_for(stamp, count=False) is not None
+                or (self._last_answered is not None and stamp == self._last_answered[0])):
+            self._guard.trigger()
 
     # -- the tick -------------------------------------------------------------------------------
 
-    def _perturbation_for(self, stamp: int) -> Optional[np.ndarray]:
+    def _perturbation_for(self, stamp: int, count: bool = True) -> Optional[np.ndarray]:
         if self.lockstep:
             return self._accel.get(stamp)
         best = None
-        for s, d in self._accel.items():
+        for s in reversed(self._accel):
             if s <= stamp:
-                best = (s, d)
+                best = s
+                break
         if best is None:
             return None
-        if stamp - best[0] > self.perturbation_max_age * 1e9:
-            self.counts['stale_perturbation'] += 1
+        if stamp - best > self.perturbation_max_age * 1e9:
+            if count:
+                self.counts['stale_perturbation'] += 1
             return None
-        return best[1]
+        return self._accel[best]
 
     def _on_tick(self) -> None:
         complete = [s for s in self._joint if s in self._trunk]
