@@ -14,11 +14,14 @@
     max_linear_accel: 50.0     # m/s^2, |a| of /trunk/accel, ours (5 g)
     max_angular_accel: 100.0   # rad/s^2, |alpha| of /trunk/accel, ours
     perturbation_max_age: 0.05 # s, realtime: older perturbations are stale (ours: 10 ticks)
+    command_max_age: 0.0       # s, realtime: >0 holds late commands (0: strict, only u_k)
     require_perturbation: true # lockstep: wait for d_k too; realtime: count perturbation misses
     backend: auto              # compiled | casadi | auto (compiled, else casadi)
     marker_rate: 30.0          # Hz (rounded to whole ticks: every 7th tick = 28.6 Hz), 0 = off
     diagnostics_rate: 1.0      # Hz
     lockstep_resend_period: 1.0  # s without progress before the current tick is re-sent
+    start_gate: true           # realtime: hold x_0 until the first command answers it
+    perturbation_lookahead: 10 # lockstep: ticks of early d kept (ours: the data QoS depth)
     joint_states_topic: /headneck/joint_states
     odom_topic: /trunk/odom
     head_pose_topic: /headneck/head_pose
@@ -26,3 +29,4 @@
     markers_topic: /headneck/markers
     torque_cmd_topic: /headneck/torque_cmd
     perturbation_topic: /trunk/accel
+    plant_start_topic: /headneck/plant_start

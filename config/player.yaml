@@ -14,3 +14,6 @@ perturbation_player:
     n_periods: 0                 # multisine periods override, 0 = as in the profile
     start_time: 0.0              # s, lockstep: sim time at which the profile starts
     frame_id: world              # frame of the published accelerations
+    lookahead: 1                 # lockstep: also send d_{k+1} on /clock t_k (off crit. path)
+    wait_for_plant: false        # realtime: d = 0 until the plant started (stack.yaml: true)
+    plant_start_topic: /headneck/plant_start

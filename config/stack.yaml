@@ -1,6 +1,6 @@
 # The whole trial for launch_trial (headneck_lab.launcher; field reference in
 # src/headneck_lab/headneck_lab/stack.py). Units: s. Placeholders in parameter values:
-# ${duration} ${profile} ${source} ${mode} ${bag_dir}.
+# ${duration} ${profile} ${source} ${mode} ${bag_dir} ${subscribers:/topic}.
 stack:
   mode: realtime                 # realtime | lockstep (architecture.md "Modes")
   duration: null                 # s; null = the perturbation profile's length
@@ -16,7 +16,7 @@ stack:
     enabled: true
     topics: [/trunk/accel, /headneck/joint_states, /trunk/odom, /headneck/torque_cmd,
              /headneck/head_pose, /headneck/head_twist, /headneck/markers, /diagnostics,
-             /clock]
+             /clock, /headneck/plant_start]
     parameters:
       flush_period: 1.0          # s, ours: at most ~1 s of data lost if the recorder is killed
       compression: none          # CPU is scarce (2 cores); bags are small
@@ -48,9 +48,12 @@ stack:
         profile: ${profile}
         source: ${source}
       modes:
-        # realtime: start once plant, MPC and recorder listen (no sample lost at the start)
-        realtime: {mode: realtime, wait_for_subscribers: 3}
-        lockstep: {mode: lockstep, use_sim_time: true, wait_for_subscribers: 3}
+        # realtime: start once plant, MPC and recorder listen (no sample lost at the start);
+        # zero pre-roll until the plant's start gate opens (docs/interfaces.md "Tick protocol")
+        realtime: {mode: realtime, wait_for_subscribers: '${subscribers:/trunk/accel}',
+                   wait_for_plant: true}
+        lockstep: {mode: lockstep, use_sim_time: true,
+                   wait_for_subscribers: '${subscribers:/trunk/accel}'}
   wiring:                        # docs/interfaces.md topics that must match before the run
     - {topic: /trunk/accel, publisher: player, subscribers: [plant, mpc, recorder]}
     - {topic: /headneck/joint_states, publisher: plant, subscribers: [mpc, recorder]}

@@ -20,9 +20,11 @@ def test_lockstep_trial_records_every_tick(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     counts = {t: n for t, _, n in bag.bag_summary(d)['topics']}
     ticks = int(round(DURATION / 0.005))
-    # states x_0..x_ticks (the plant publishes the final state too), one d_k and u_k each
-    for t in ('/clock', '/headneck/joint_states', '/trunk/odom', '/trunk/accel',
+    # states x_0..x_ticks (the plant publishes the final state too), one u_k each; the
+    # player sends d_{k+1} on /clock t_k (lookahead 1), so d_0..d_{ticks+1}
+    for t in ('/clock', '/headneck/joint_states', '/trunk/odom',
               '/headneck/torque_cmd', '/headneck/head_pose', '/headneck/head_twist'):
         assert counts[t] == ticks + 1, (t, counts[t], r.stdout)
+    assert counts['/trunk/accel'] == ticks + 2, (counts['/trunk/accel'], r.stdout)
     assert 'deadline misses 0' in r.stdout
     assert '0 stale left' in r.stdout

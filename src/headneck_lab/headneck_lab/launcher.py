@@ -18,7 +18,8 @@ per mode and the wiring to check. The launcher
    died or failed.
 
 Parameter values in the stack may use placeholders: ``${duration}`` (s, a number),
-``${profile}``, ``${source}``, ``${mode}``, ``${bag_dir}``.
+``${profile}``, ``${source}``, ``${mode}``, ``${bag_dir}``, ``${subscribers:/topic}`` (the
+number of wired subscriber nodes of /topic that run in this trial, an integer).
 """
 
 import argparse
@@ -142,8 +143,17 @@ def make_plan(stack: Stack, mode: Optional[str] = None, duration: Optional[float
                 bag_dir=Path(bag_dir) if record else None,
                 log_dir=(Path(f'{bag_dir}_logs') if record else
                          stack.output_dir / 'logs'))
+    present = dict(stack.nodes)
+    if not record:
+        present.pop(RECORDER, None)
+    plan.wires = [w for w in stack.wires_for(mode) if w.publisher in present]
+    for w in plan.wires:
+        w.subscribers = [s for s in w.subscribers if s in present]
     context = {'duration': plan.duration, 'profile': spec, 'source': source, 'mode': mode,
                'bag_dir': str(plan.bag_dir or '')}
+    # ${subscribers:/topic}: how many wired subscriber nodes run (e.g. the player's
+    # wait_for_subscribers is one less without the recorder)
+    context.update({f'subscribers:{w.topic}': len(w.subscribers) for w in plan.wires})
     for key, ns in stack.nodes.items():
         if key == RECORDER:
             if not record:
@@ -156,12 +166,6 @@ def make_plan(stack: Stack, mode: Optional[str] = None, duration: Optional[float
             plan.commands[key] = node_command(ns, mode, context, extra)
         else:
             plan.commands[key] = node_command(ns, mode, context)
-    present = dict(stack.nodes)
-    if not record:
-        present.pop(RECORDER, None)
-    plan.wires = [w for w in stack.wires_for(mode) if w.publisher in plan.commands]
-    for w in plan.wires:
-        w.subscribers = [s for s in w.subscribers if s in plan.commands]
     return plan
 
 

@@ -21,16 +21,26 @@ Stamp rules for an offered input (checked in this order, first failing rule is t
   ``max_linear_accel`` / ``max_angular_accel``;
 - ``out_of_order``: older than the last accepted input of the same kind;
 - ``stale``: older than the current tick t_k (for the real-time perturbation: older than
-  t_k - ``perturbation_max_age``, since the player ticks on its own timer);
-- ``future``: newer than t_k (a command answers a published state, so it cannot be newer;
-  nor can a lockstep perturbation, which answers /clock t_k). Real-time perturbations may be
-  newer (the player's timer runs ahead by up to a tick).
+  t_k - ``perturbation_max_age``, since the player ticks on its own timer; for a real-time
+  command: older than t_k - ``command_max_age``: a late command is still the newest one the
+  controller sent, so it is held and applied from the next tick on, the tick it missed being
+  counted as a deadline miss);
+- ``future``: newer than t_k (a command answers a published state, so it cannot be newer).
+  Real-time perturbations may be newer (the player's timer runs ahead by up to a tick);
+  lockstep perturbations may be up to ``perturbation_lookahead`` ticks newer (the player
+  publishes d_{k+1} as soon as it sees /clock t_k, off the critical path); they are kept,
+  in stamp order, until their tick comes.
 
 An input with the same stamp as the held one replaces it (last writer wins).
+
+Real-time start gate (:class:`StartGate`, used by the node): until the first command arrives
+the loop holds x_0 and is re-based (:meth:`PlantLoop.rebase`) onto the current wall-clock tick
+each period; the first valid command answering one of those x_0 copies starts the clock
+(:meth:`PlantLoop.start`).
 """
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 from typing import Deque, Dict, List, Optional, Sequence, Tuple
 
@@ -121,6 +131,12 @@ class PlantSettings:
             stale; our choice 0.05 (10 ticks, the data QoS depth).
         backend: 'casadi' or 'compiled' (see BACKENDS).
         t0_ns: stamp of tick 0, ns (lockstep 0; real time the wall clock at start).
+        command_max_age: s, real time only: a command up to this much older than t_k is
+            accepted as the latest command (0 = strict: only u_k). Our choice in plant.yaml:
+            0.05 (10 ticks, as perturbation_max_age).
+        perturbation_lookahead: lockstep only: perturbations stamped up to this many ticks
+            after t_k are kept for their tick instead of being rejected as ``future``
+            (0 = strict; the node's default 10 = the data QoS depth, our choice).
     """
 
     integrator: IntegratorSettings = IntegratorSettings()
@@ -132,6 +148,8 @@ class PlantSettings:
     perturbation_max_age: float = 0.05
     backend: str = 'casadi'
     t0_ns: int = 0
+    perturbation_lookahead: int = 0
+    command_max_age: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ('max_torque', 'max_linear_accel', 'max_angular_accel',
@@ -143,6 +161,12 @@ class PlantSettings:
             raise ValueError(f'backend: expected one of {BACKENDS}, got {self.backend!r}')
         if self.t0_ns < 0:
             raise ValueError(f't0_ns: must be >= 0, got {self.t0_ns}')
+        if not (math.isfinite(self.command_max_age) and self.command_max_age >= 0.0):
+            raise ValueError(f'command_max_age: must be finite and >= 0, got '
+                             f'{self.command_max_age}')
+        if self.perturbation_lookahead < 0:
+            raise ValueError(f'perturbation_lookahead: must be >= 0 ticks, got '
+                             f'{self.perturbation_lookahead}')
         dt_ns = self.integrator.dt * NS_PER_S
         if not (dt_ns >= 1.0 and abs(dt_ns - round(dt_ns)) < 1e-3):
             raise ValueError(f'dt: {self.integrator.dt} s is not a whole number of ns')
@@ -284,6 +308,7 @@ class PlantLoop:
         self._k = 0
         self._tau_held: Optional[Tuple[int, np.ndarray]] = None
         self._d_held: Optional[Tuple[int, np.ndarray]] = None
+        self._d_ahead: Dict[int, np.ndarray] = {}  # lockstep: stamp -> d, stamps > t_k
         self._tau_applied = np.zeros(N_Q)
         self._d_applied = np.zeros(N_PERTURBATION)
         self.rejections: Dict[str, Dict[str, int]] = {
@@ -340,26 +365,39 @@ class PlantLoop:
         if held is not None and stamp_ns < held[0]:
             return 'out_of_order'
         realtime_d = kind == PERTURBATION and not self.settings.lockstep
-        oldest = tick - (int(round(self.settings.perturbation_max_age * NS_PER_S))
-                         if realtime_d else 0)
+        if self.settings.lockstep:
+            max_age = 0.0
+        elif kind == PERTURBATION:
+            max_age = self.settings.perturbation_max_age
+        else:
+            max_age = self.settings.command_max_age
+        oldest = tick - int(round(max_age * NS_PER_S))
         if stamp_ns < oldest:
             return 'stale'
         if stamp_ns > tick and not realtime_d:
             return 'future'
         return None
 
+    def check_command(self, tau: Sequence[float]) -> Tuple[Optional[str], np.ndarray]:
+        """Value checks of a command (no stamp rule, nothing counted): (reason or None,
+        the torques as a float array)."""
+        arr = np.asarray(tau, dtype=float).ravel()
+        if arr.shape != (N_Q,):
+            return 'malformed', arr
+        if not np.all(np.isfinite(arr)):
+            return 'non_finite', arr
+        if np.any(np.abs(arr) > self.settings.max_torque):
+            return 'out_of_range', arr
+        return None, arr
+
     def offer_command(self, stamp_ns: int, tau: Sequence[float]) -> Optional[str]:
         """Validate and store joint torques (N m, JOINT_NAMES order) stamped ``stamp_ns``.
 
         Returns None if accepted, else the rejection reason (also counted).
         """
-        arr = np.asarray(tau, dtype=float).ravel()
-        if arr.shape != (N_Q,):
-            return self.reject(COMMAND, 'malformed')
-        if not np.all(np.isfinite(arr)):
-            return self.reject(COMMAND, 'non_finite')
-        if np.any(np.abs(arr) > self.settings.max_torque):
-            return self.reject(COMMAND, 'out_of_range')
+        reason, arr = self.check_command(tau)
+        if reason is not None:
+            return self.reject(COMMAND, reason)
         reason = self._validate_stamp(COMMAND, int(stamp_ns), self._tau_held)
         if reason is not None:
             return self.reject(COMMAND, reason)
@@ -379,11 +417,45 @@ class PlantLoop:
         if (np.linalg.norm(arr[0:3]) > self.settings.max_linear_accel
                 or np.linalg.norm(arr[3:6]) > self.settings.max_angular_accel):
             return self.reject(PERTURBATION, 'out_of_range')
-        reason = self._validate_stamp(PERTURBATION, int(stamp_ns), self._d_held)
+        stamp_ns = int(stamp_ns)
+        tick = self.stamp_ns()
+        ahead = self.settings.perturbation_lookahead * self.settings.dt_ns
+        if self.settings.lockstep and ahead and stamp_ns > tick:
+            newest = max(self._d_ahead) if self._d_ahead else None
+            if newest is not None and stamp_ns < newest:
+                return self.reject(PERTURBATION, 'out_of_order')
+            if stamp_ns > tick + ahead:
+                return self.reject(PERTURBATION, 'future')
+            self._d_ahead[stamp_ns] = arr.copy()
+            return None
+        if self._d_ahead and stamp_ns <= tick:
+            return self.reject(PERTURBATION, 'out_of_order')  # older than a kept later one
+        reason = self._validate_stamp(PERTURBATION, stamp_ns, self._d_held)
         if reason is not None:
             return self.reject(PERTURBATION, reason)
-        self._d_held = (int(stamp_ns), arr.copy())
+        self._d_held = (stamp_ns, arr.copy())
         return None
+
+    def rebase(self, t0_ns: int) -> None:
+        """Move tick 0 to stamp ``t0_ns`` (ns); only before the first step (the real-time
+        start gate re-stamps the held x_0 onto the wall clock each period).
+
+        Raises:
+            RuntimeError: the loop has already advanced.
+        """
+        if self._k != 0:
+            raise RuntimeError(f'rebase: the loop already advanced to tick {self._k}')
+        self.settings = replace(self.settings, t0_ns=int(t0_ns))
+
+    def start(self, t0_ns: int, tau: Sequence[float], stamp_ns: Optional[int] = None) -> None:
+        """Start the clock at tick 0 = ``t0_ns`` with ``tau`` (the start command stamped
+        ``stamp_ns`` < t0, already checked with :meth:`check_command`) as the last accepted
+        command: it is applied if u_0 misses its deadline (counted), instead of zeros."""
+        self.rebase(t0_ns)
+        held = int(t0_ns) - self.settings.dt_ns
+        if stamp_ns is not None:
+            held = min(held, int(stamp_ns))
+        self._tau_held = (held, np.asarray(tau, dtype=float).copy())
 
     def _needs_perturbation(self) -> bool:
         return self.settings.lockstep and self.settings.require_perturbation
@@ -440,6 +512,10 @@ class PlantLoop:
         self._tau_applied = tau.copy()
         self._d_applied = d.copy()
         self._k += 1
+        if self._d_ahead:
+            nxt = self.stamp_ns()
+            for stamp in sorted(s for s in self._d_ahead if s <= nxt):
+                self._d_held = (stamp, self._d_ahead.pop(stamp))
         return x_next.copy()
 
     def _violation(self, x: np.ndarray) -> Optional[Tuple[str, str, float, float]]:
@@ -511,15 +587,22 @@ class TickStats:
     """Wall-clock period statistics of the tick (real-time jitter), ROS-free.
 
     ``record(now_ns)`` at each tick (a monotonic clock); ``summary(now_ns)`` returns the
-    statistics of the window since the previous summary and starts a new window.
+    statistics of the window since the previous summary and starts a new window;
+    ``run_summary()`` those of the whole run (first to last recorded tick).
 
     Attributes:
         dt: nominal tick period, s.
         window: most periods kept per window (our choice: 10 s at 200 Hz).
+        run_window: most periods kept for the whole-run statistics (our choice: 1e6 = 83 min
+            at 200 Hz, 8 MB); older ones are dropped.
     """
 
     dt: float
     window: int = 2000
+    run_window: int = 1_000_000
+    _run_periods: Deque[float] = field(default_factory=deque)
+    _run_first_ns: Optional[int] = None
+    _run_ticks: int = 0
     _periods: Deque[float] = field(default_factory=deque)
     _last_ns: Optional[int] = None
     _window_start_ns: Optional[int] = None
@@ -533,11 +616,17 @@ class TickStats:
             self._window_start_ns = now_ns  # the first tick opens the first window
         else:
             self._window_ticks += 1
+        if self._run_first_ns is None:
+            self._run_first_ns = now_ns
+        self._run_ticks += 1
         if self._last_ns is not None:
             period = (now_ns - self._last_ns) / NS_PER_S
             self._periods.append(period)
             if len(self._periods) > self.window:
                 self._periods.popleft()
+            self._run_periods.append(period)
+            if len(self._run_periods) > self.run_window:
+                self._run_periods.popleft()
             self.max_jitter = max(self.max_jitter, abs(period - self.dt))
         self._last_ns = now_ns
 
@@ -562,3 +651,76 @@ class TickStats:
         self._window_start_ns = now_ns
         self._window_ticks = 0
         return out
+
+    def run_summary(self) -> Dict[str, float]:
+        """Whole-run statistics (s, Hz): ticks, tick_rate = (ticks - 1) / (last - first tick
+        time), jitter_p50/p99/max of |period - dt| over the kept periods (nan before 2 ticks)."""
+        out = {'ticks': float(self._run_ticks), 'tick_rate': math.nan, 'jitter_p50': math.nan,
+               'jitter_p99': math.nan, 'jitter_max': math.nan}
+        if self._run_ticks >= 2 and self._last_ns is not None:
+            span = (self._last_ns - self._run_first_ns) / NS_PER_S
+            if span > 0.0:
+                out['tick_rate'] = (self._run_ticks - 1) / span
+            jitter = np.abs(np.fromiter(self._run_periods, dtype=float) - self.dt)
+            out.update(jitter_p50=float(np.median(jitter)),
+                       jitter_p99=float(np.percentile(jitter, 99)),
+                       jitter_max=float(np.max(jitter)))
+        return out
+
+
+@dataclass
+class StartGate:
+    """Real-time start gate (ROS-free): hold x_0 until the first command answering it.
+
+    While waiting, the node publishes x_0 once per period stamped :meth:`waiting_stamp` (the
+    current wall-clock tick, so that the MPC pairs it with the player's fresh pre-roll
+    perturbation); a valid command whose stamp is one of those waiting stamps (:meth:`answers`)
+    is the start signal. Stamps in integer ns on the grid of multiples of ``dt_ns``.
+
+    Attributes:
+        dt_ns: tick length, ns.
+        first_ns, last_ns: first and last waiting stamp published (None before the first).
+        command: (stamp ns, torques N m) of the first command answering x_0, None until then.
+    """
+
+    dt_ns: int
+    first_ns: Optional[int] = None
+    last_ns: Optional[int] = None
+    command: Optional[Tuple[int, np.ndarray]] = None
+
+    def grid_stamp(self, now_ns: int) -> int:
+        """The tick that has begun at wall time ``now_ns`` (floor to the dt grid), strictly
+        after the last waiting stamp."""
+        stamp = (int(now_ns) // self.dt_ns) * self.dt_ns
+        if self.last_ns is not None and stamp <= self.last_ns:
+            stamp = self.last_ns + self.dt_ns
+        return stamp
+
+    def waiting_stamp(self, now_ns: int) -> int:
+        """Stamp of the next x_0 copy (recorded as a waiting stamp)."""
+        stamp = self.grid_stamp(now_ns)
+        if self.first_ns is None:
+            self.first_ns = stamp
+        self.last_ns = stamp
+        return stamp
+
+    def answers(self, stamp_ns: int) -> Optional[str]:
+        """None if ``stamp_ns`` is one of the waiting stamps, else 'stale' (older than the
+        first, or nothing published yet) or 'future' (newer than the last)."""
+        if self.first_ns is None or stamp_ns < self.first_ns:
+            return 'stale'
+        if stamp_ns > self.last_ns:
+            return 'future'
+        return None
+
+    def offer(self, stamp_ns: int, tau: np.ndarray) -> Optional[str]:
+        """Keep the first command answering x_0 on time: its stamp is the last or the
+        previous waiting stamp (older answers mean the controller is still working off a
+        backlog, e.g. its cold start: ignored, not counted). Later commands are ignored (the
+        gate is open). Returns the rejection reason or None."""
+        reason = self.answers(int(stamp_ns))
+        if reason is None and stamp_ns < self.last_ns - self.dt_ns:
+            return None
+        if reason is None and self.command is None:
+            self.command = (int(stamp_ns), np.asarray(tau, dtype=float).copy())
+        return reason

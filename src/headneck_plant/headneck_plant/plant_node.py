@@ -17,14 +17,22 @@ Modes:
 
 - ``realtime``: a 200 Hz steady-clock timer; each callback integrates x_{k-1} -> x_k with u_{k-1}
   (the last command and a counted deadline miss if it is missing) and publishes x_k. Stamps are
-  t_k = t0 + k dt with t0 the ROS clock at start rounded up to a whole multiple of dt, so that
-  they are comparable with the real-time player's wall-clock stamps.
-- ``lockstep``: t_k = k dt. The node publishes /clock t_k and x_k, and advances once u_k and d_k
-  (stamps t_k) are held: subscription callbacks only validate and store, then trigger a guard
-  condition whose callback ticks. Tick 0 is published once the command (and perturbation)
-  publishers and a state subscriber are matched; a tick that makes no progress for
-  ``lockstep_resend_period`` is published again (same stamp) in case a first message was lost
-  to discovery.
+  t_k = t0 + k dt on the wall-clock (ROS clock) grid of multiples of dt, comparable with the
+  real-time player's stamps. Start gate (``start_gate``, default on): until the first command
+  arrives the state is frozen at x_0 and x_0 is published every period (joint state and odom)
+  stamped with the current wall-clock tick, state ``waiting``; the first valid command answering
+  one of these copies opens the gate: t0 := the wall-clock tick at that timer callback, x_0 is
+  published as tick 0 and ``/headneck/plant_start`` (std_msgs/Header, stamp t0, latched) tells
+  the player to start its profile. Without the gate, zero torque is not an equilibrium (the
+  head's CoM is anterior of the joints) and the head falls past a limit within ~0.25 s.
+- ``lockstep``: t_k = k dt. The node publishes x_k (joint state, odom first: the MPC's inputs),
+  /clock t_k, head pose/twist, and advances once u_k and d_k (stamps t_k) are held:
+  subscription callbacks only validate and store, then trigger a guard condition whose callback
+  ticks. Perturbations up to ``perturbation_lookahead`` ticks ahead are kept for their tick (the
+  player publishes d_{k+1} on /clock t_k). Tick 0 is published once the command (and
+  perturbation) publishers and a state subscriber are matched; a tick that makes no progress
+  for ``lockstep_resend_period`` is published again (same stamp) in case a first message was
+  lost to discovery.
 
 Bad input is rejected with a throttled warning naming the topic and the reason, counted in the
 diagnostics and never integrated. ``end_time`` reached: a summary is logged, exit code 0. A state
@@ -53,6 +61,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from headneck_plant.codegen import CodegenError
@@ -64,7 +73,7 @@ from headneck_plant.node_common import (
     joint_state_message, level_for, ns_to_stamp, stamp_to_ns, trunk_odometry_message)
 from headneck_plant.plant import (
     COMMAND, INPUT_KINDS, PERTURBATION, PlantLimitError, PlantLoop, PlantSettings,
-    REJECT_REASONS, reorder_joints, TickStats)
+    REJECT_REASONS, reorder_joints, StartGate, TickStats)
 from headneck_plant.resources import config_path
 
 NODE_NAME = 'plant_node'
@@ -77,6 +86,12 @@ MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         durability=DurabilityPolicy.VOLATILE)
 """Visual only: reliable so that RViz's default (reliable) subscription matches; depth 1, only
 the newest pose matters."""
+
+START_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Plant start (one message): latched (transient local) so that a late or just-matched
+subscriber still gets it (no dependence on the first sample after matching surviving)."""
 
 SPIN_TIMEOUT = 0.1
 """s, our choice: how often main() re-checks the exit flag while idle."""
@@ -128,12 +143,15 @@ class PlantNode(Node):
         if not self.lockstep:
             now_ns = self.get_clock().now().nanoseconds
             t0_ns = -(-now_ns // dt_ns) * dt_ns
+        self.gate = (StartGate(dt_ns) if not self.lockstep and self.start_gate else None)
         settings = PlantSettings(
             integrator=IntegratorSettings(self.dt, self.substeps), lockstep=self.lockstep,
             require_perturbation=self.require_perturbation, max_torque=self.max_torque,
             max_linear_accel=self.max_linear_accel, max_angular_accel=self.max_angular_accel,
             perturbation_max_age=self.perturbation_max_age,
-            backend='casadi' if self.backend == 'casadi' else 'compiled', t0_ns=t0_ns)
+            backend='casadi' if self.backend == 'casadi' else 'compiled', t0_ns=t0_ns,
+            perturbation_lookahead=self.perturbation_lookahead,
+            command_max_age=self.command_max_age)
         try:
             self.loop = PlantLoop(body, settings, x0=x0)
         except CodegenError as exc:
@@ -156,13 +174,15 @@ class PlantNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self.pub_clock = (self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
                           if self.lockstep else None)
+        self.pub_start = self.create_publisher(Header, self.plant_start_topic, START_QOS)
         self.create_subscription(JointState, self.torque_cmd_topic, self._on_command, DATA_QOS)
         self.create_subscription(AccelStamped, self.perturbation_topic, self._on_perturbation,
                                  DATA_QOS)
         self.started = False
-        self.state = 'waiting' if self.lockstep else 'running'
+        self.state = 'waiting' if self.lockstep or self.gate is not None else 'running'
         self._last_progress_ns = 0
         self._resends = 0
+        self._start_answers = 0
         self._start_ns = self.steady.now().nanoseconds
         self._last_diag_misses = 0
         self._last_diag_rejections = 0
@@ -225,6 +245,19 @@ class PlantNode(Node):
         self.lockstep_resend_period = p('lockstep_resend_period', 1.0, _descriptor(
             's (steady clock), lockstep: publish the current tick again after this long '
             'without progress', d, fmin=0.01, fmax=60.0)).value
+        self.command_max_age = p('command_max_age', 0.0, _descriptor(
+            's, realtime: a late command up to this much older than t_k is still held as the '
+            'latest command (applied from the next tick; the missed tick counts as a deadline '
+            'miss); 0 = only u_k (default: late commands made the loop unstable)', d, fmin=0.0,
+            fmax=10.0)).value
+        self.start_gate = p('start_gate', True, _descriptor(
+            'realtime: hold x_0 (re-published each period) until the first command answers '
+            'it, then start the clock (false: integrate from the first tick, zero torque '
+            'until a command arrives)', b)).value
+        self.perturbation_lookahead = p('perturbation_lookahead', 10, _descriptor(
+            'lockstep: perturbations stamped up to this many ticks after t_k are kept for '
+            'their tick (the player sends d_{k+1} early; our choice 10 = the data QoS depth)',
+            i, imin=0, imax=1000)).value
 
         def topic(key: str, default: str) -> str:
             name = p(key, default, _descriptor(f'topic name (default {default})', s)).value
@@ -239,6 +272,7 @@ class PlantNode(Node):
         self.markers_topic = topic('markers_topic', '/headneck/markers')
         self.torque_cmd_topic = topic('torque_cmd_topic', '/headneck/torque_cmd')
         self.perturbation_topic = topic('perturbation_topic', '/trunk/accel')
+        self.plant_start_topic = topic('plant_start_topic', '/headneck/plant_start')
         for name, value, choices in (('mode', self.mode, MODES),
                                      ('backend', self.backend, BACKENDS)):
             if value not in choices:
@@ -269,6 +303,20 @@ class PlantNode(Node):
             self.loop.reject(COMMAND, 'malformed')
             self._rejected(COMMAND, self.torque_cmd_topic, 'malformed', f'name/effort: {exc}')
             return
+        if self.gate is not None and self.state == 'waiting':
+            # start gate: any valid command answering one of the published x_0 copies
+            reason, arr = self.loop.check_command(tau)
+            reason = reason or self.gate.offer(stamp, arr)
+            if reason is not None:
+                self.loop.reject(COMMAND, reason)
+                self._rejected(COMMAND, self.torque_cmd_topic, reason,
+                               f'start gate: stamp {stamp} ns (waiting stamps '
+                               f'{self.gate.first_ns}..{self.gate.last_ns} ns), effort '
+                               f'{tau.tolist()}')
+            return
+        if self.gate is not None and self.gate.answers(stamp) is None:
+            self._start_answers += 1   # late answer to an x_0 copy of the start gate: ignored
+            return
         reason = self.loop.offer_command(stamp, tau)
         if reason is not None:
             self._rejected(COMMAND, self.torque_cmd_topic, reason,
@@ -298,10 +346,27 @@ class PlantNode(Node):
     def _on_realtime_tick(self) -> None:
         if self.exit_code is not None:
             return
+        if self.gate is not None and self.state == 'waiting':
+            now_ns = self.get_clock().now().nanoseconds
+            if self.gate.command is None:
+                self.loop.rebase(self.gate.waiting_stamp(now_ns))
+                self._publish_state(inputs_only=True)
+                return
+            t0 = self.gate.grid_stamp(now_ns)
+            self.loop.start(t0, self.gate.command[1], self.gate.command[0])
+            self.state = 'running'
+            self.pub_start.publish(Header(stamp=ns_to_stamp(t0), frame_id=TRUNK_FRAME))
+            self.get_logger().info(
+                f'start gate open: first command (stamp {self.gate.command[0]} ns) after '
+                f'{(t0 - self.gate.first_ns) / 1e9:.3f} s of x_0; tick 0 at {t0} ns')
         self.stats.record(self.steady.now().nanoseconds)
         if self.started:
             if not self._advance():
                 return
+        elif self.gate is None:
+            self.state = 'running'
+            self.pub_start.publish(Header(stamp=ns_to_stamp(self.loop.stamp_ns()),
+                                          frame_id=TRUNK_FRAME))
         self.started = True
         self._publish_state()
         self._check_end()
@@ -328,6 +393,8 @@ class PlantNode(Node):
                     and self.pub_joint.get_subscription_count() >= 1):
                 self.started = True
                 self.state = 'running'
+                self.pub_start.publish(Header(stamp=ns_to_stamp(self.loop.stamp_ns()),
+                                              frame_id=TRUNK_FRAME))
                 self.get_logger().info('lockstep: inputs matched, publishing tick 0')
                 self.stats.record(now)
                 self._last_progress_ns = now
@@ -369,14 +436,19 @@ class PlantNode(Node):
 
     # -- outputs -------------------------------------------------------------------------------
 
-    def _publish_state(self) -> None:
+    def _publish_state(self, inputs_only: bool = False) -> None:
+        """Publish x_k: the MPC's inputs first (joint state, odom: the critical path), then
+        /clock, head pose/twist and markers; ``inputs_only``: joint state and odom only (the
+        start gate's x_0 copies)."""
         stamp_ns = self.loop.stamp_ns()
         stamp = ns_to_stamp(stamp_ns)
-        if self.pub_clock is not None:
-            self.pub_clock.publish(ClockMsg(clock=stamp))
         q, qd, effort = self.loop.joint_state()
         self.pub_joint.publish(joint_state_message(stamp_ns, q, qd, effort))
         self.pub_odom.publish(trunk_odometry_message(stamp_ns, self.loop.x))
+        if inputs_only:
+            return
+        if self.pub_clock is not None:
+            self.pub_clock.publish(ClockMsg(clock=stamp))
         head = self.loop.head()
         pose = PoseStamped()
         pose.header.stamp = stamp
@@ -426,6 +498,7 @@ class PlantNode(Node):
     def _on_diagnostics(self) -> None:
         now = self.steady.now().nanoseconds
         stats = self.stats.summary(now)
+        run = self.stats.run_summary()
         misses = self.loop.deadline_misses + self.loop.perturbation_misses
         rejected = sum(sum(v.values()) for v in self.loop.rejections.values())
         new_warnings = (misses - self._last_diag_misses) + (rejected - self._last_diag_rejections)
@@ -441,8 +514,15 @@ class PlantNode(Node):
             'jitter_max_ms': stats['jitter_max'] * 1e3,
             'jitter_max_since_start_ms': stats['max_jitter'] * 1e3,
             'deadline_misses': self.loop.deadline_misses,
+            'deadline_miss_fraction': (self.loop.deadline_misses / self.loop.k
+                                       if self.loop.k else 0.0),
+            'run_ticks': int(run['ticks']), 'run_tick_rate_hz': run['tick_rate'],
+            'run_jitter_p50_ms': run['jitter_p50'] * 1e3,
+            'run_jitter_p99_ms': run['jitter_p99'] * 1e3,
+            'run_jitter_max_ms': run['jitter_max'] * 1e3,
             'perturbation_misses': self.loop.perturbation_misses,
             'lockstep_resends': self._resends,
+            'start_gate_late_answers': self._start_answers,
             'rejected_total': rejected,
         }
         topics = {COMMAND: self.torque_cmd_topic, PERTURBATION: self.perturbation_topic}
@@ -454,8 +534,10 @@ class PlantNode(Node):
             message = f'stopped: {failure}'
         elif self.state == 'finished':
             message = f'finished at end_time {self.end_time} s'
-        elif self.state == 'waiting':
+        elif self.state == 'waiting' and self.lockstep:
             message = 'lockstep: waiting for command/perturbation publishers'
+        elif self.state == 'waiting':
+            message = 'realtime: start gate, holding x_0 until the first command'
         else:
             message = 'running'
         status = diagnostic_status(f'{NODE_NAME}: plant', NODE_NAME,

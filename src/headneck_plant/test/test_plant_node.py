@@ -316,7 +316,7 @@ that fired on every wakeup of a 1 kHz tick or skipped every other tick would fal
 def test_realtime_rate_and_deadline_misses(env, probe, tmp_path):
     proc, log = start_plant(env, tmp_path, {
         'mode': 'realtime', 'body_file': str(weightless_body(tmp_path)),
-        'diagnostics_rate': 2.0})
+        'diagnostics_rate': 2.0, 'start_gate': False})   # no MPC here: ticks from the start
     try:
         wait_matched(probe, proc, log, lockstep=False)
         probe.spin_until(lambda: len(probe.states) >= 1, 5.0, 'a first state', proc, log)
@@ -401,7 +401,8 @@ def test_end_time_exits_0(env, tmp_path):
     assignments override it (rcl: the last assignment wins)."""
     log = tmp_path / 'plant.log'
     args = ['--ros-args', '--params-file', str(config_path('plant.yaml')),
-            *ros_args({'end_time': 0.5, 'body_file': str(weightless_body(tmp_path))})[1:]]
+            *ros_args({'end_time': 0.5, 'body_file': str(weightless_body(tmp_path)),
+                       'start_gate': False})[1:]]   # no MPC: tick from the start
     proc = start_node(MODULE, args, env=env, log=log)
     try:
         code = proc.wait(20.0)

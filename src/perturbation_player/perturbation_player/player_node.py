@@ -6,10 +6,17 @@ gravity not included; ``header.stamp`` = t_k.
 
 Modes:
 - ``realtime``: a 200 Hz steady (wall) timer; t_k = start time (ROS clock) + k dt; late
-  callbacks skip samples (counted), never burst.
-- ``lockstep`` (``use_sim_time:=true``): on each /clock t_k, publish d_k stamped t_k, exactly
-  once per tick (repeated or backwards stamps are dropped and counted). The /clock callback is
-  this mode's tick.
+  callbacks skip samples (counted), never burst. With ``wait_for_plant`` the profile starts
+  only after the plant's start (latched std_msgs/Header on ``plant_start_topic``, stamp = the
+  plant's tick 0); until then the player publishes a zero pre-roll (trunk at rest, d = 0) every
+  tick, stamped on the dt grid of the ROS clock, so that the MPC can answer the plant's held
+  x_0 (its start gate). The profile's sample 0 is then stamped with the first grid tick at or
+  after the plant's tick 0 and after the last pre-roll stamp.
+- ``lockstep`` (``use_sim_time:=true``): on each /clock t_k, publish d_k (if not yet sent) and
+  the next ``lookahead`` samples d_{k+1}.. stamped t_{k+1}.., each exactly once (repeated or
+  backwards stamps are dropped and counted). Sending d_{k+1} early takes the player off the
+  tick's critical path (plant -> MPC -> plant); the samples depend only on k, so the run stays
+  deterministic. The /clock callback is this mode's tick.
 
 All the math is in :mod:`perturbation_player.signals` and :mod:`perturbation_player.timing`;
 this file only wires parameters, QoS, topics and timing. A bad profile/CSV/bag makes main()
@@ -28,10 +35,11 @@ from rcl_interfaces.msg import (
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Header
 
 from perturbation_player.signals import load_source, ProfileError, SOURCES
 from perturbation_player.timing import (
@@ -51,6 +59,12 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
 """1 Hz status, reliable as the diagnostics aggregator expects; depth 10 = 10 s."""
+
+START_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""The plant's start (one latched message): transient local like the plant's publisher, so it
+arrives even if this node matches late."""
 
 POLL_PERIOD = 0.05
 """s, our choice: steady-clock poll for matched subscribers / pending ticks / exit (20 Hz:
@@ -120,6 +134,14 @@ class PlayerNode(Node):
             fmin=0.0, fmax=1.0e6)).value
         self.frame_id = p('frame_id', 'world', _descriptor(
             'header.frame_id of the output (d is in the world frame)', s)).value
+        self.lookahead = p('lookahead', 0, _descriptor(
+            'lockstep: on /clock t_k also publish the next this many samples (1: d_{k+1} '
+            'early, off the critical path; 0: d_k only)', i, imin=0, imax=10)).value
+        self.wait_for_plant = p('wait_for_plant', False, _descriptor(
+            'realtime: zero pre-roll until the plant has started (plant_start_topic), then '
+            'the profile', b)).value
+        self.plant_start_topic = p('plant_start_topic', '/headneck/plant_start', _descriptor(
+            'latched std_msgs/Header the plant publishes at its tick 0', s)).value
         for name, value, choices in (('source', self.source, SOURCES),
                                      ('mode', self.mode, MODES),
                                      ('at_end', self.at_end, AT_END)):
@@ -154,6 +176,13 @@ class PlayerNode(Node):
         self.t0_ros_ns = 0
         self.exit_at: Optional[float] = None
         self.done = False
+        self.next_k: Optional[int] = None   # lockstep: lowest sample index not yet sent
+        self.plant_t0_ns: Optional[int] = None
+        self.last_stamp_ns: Optional[int] = None
+        self.preroll_published = 0
+        if self.mode == 'realtime' and self.wait_for_plant:
+            self.create_subscription(Header, self.plant_start_topic, self._on_plant_start,
+                                     START_QOS)
         if self.mode == 'lockstep':
             self.create_subscription(ClockMsg, '/clock', self._on_clock, CLOCK_QOS)
         else:
@@ -178,6 +207,7 @@ class PlayerNode(Node):
          msg.accel.angular.x, msg.accel.angular.y, msg.accel.angular.z) = (
             float(v) for v in d)
         self.pub.publish(msg)
+        self.last_stamp_ns = stamp_ns
         if self.cursor.finished(k):
             passes = self.cursor.pass_index(k)
             if passes > self.finished_passes:
@@ -190,17 +220,48 @@ class PlayerNode(Node):
 
     # ------------------------------------------------------------------ realtime
 
+    def _on_plant_start(self, msg: Header) -> None:
+        if self.plant_t0_ns is None:
+            self.plant_t0_ns = int(msg.stamp.sec) * NS_PER_S + int(msg.stamp.nanosec)
+
     def _on_timer(self) -> None:
         now = self._now()
         if not self.ticker.started:
             if not self._ready():
                 return
-            self.ticker.start(now)
-            self.t0_ros_ns = self.get_clock().now().nanoseconds
+            ros_now = self.get_clock().now().nanoseconds
+            if self.wait_for_plant:
+                if self.plant_t0_ns is None:
+                    self._preroll(ros_now)
+                    return
+                # first grid tick at/after the plant's tick 0, now and the last pre-roll
+                t0 = max(self.plant_t0_ns, -(-ros_now // self.dt_ns) * self.dt_ns)
+                if self.last_stamp_ns is not None:
+                    t0 = max(t0, self.last_stamp_ns + self.dt_ns)
+                self.ticker.start(now + (t0 - ros_now) / NS_PER_S)
+                self.t0_ros_ns = t0
+                self.get_logger().info(
+                    f'plant started at {self.plant_t0_ns} ns: profile from {t0} ns after '
+                    f'{self.preroll_published} pre-roll samples')
+            else:
+                self.ticker.start(now)
+                self.t0_ros_ns = ros_now
             self.started = True
             self.get_logger().info('started (real time)')
         k = self.ticker.tick(now)
         self._publish(k, self.t0_ros_ns + k * self.dt_ns)
+
+    def _preroll(self, ros_now: int) -> None:
+        """d = 0 stamped with the current dt-grid tick (strictly increasing)."""
+        stamp = (ros_now // self.dt_ns) * self.dt_ns
+        if self.last_stamp_ns is not None and stamp <= self.last_stamp_ns:
+            stamp = self.last_stamp_ns + self.dt_ns
+        msg = AccelStamped()
+        msg.header.stamp = _ns_to_time(stamp)
+        msg.header.frame_id = self.frame_id
+        self.pub.publish(msg)
+        self.last_stamp_ns = stamp
+        self.preroll_published += 1
 
     # ------------------------------------------------------------------ lockstep
 
@@ -221,8 +282,15 @@ class PlayerNode(Node):
             self.pending.append((result.k, stamp_ns))
             return
         self._flush_pending()
-        self._publish(result.k, stamp_ns)
-        self.ticker.stats.record(0.0, self._now())
+        self._answer_clock(result.k, stamp_ns)
+
+    def _answer_clock(self, k: int, stamp_ns: int) -> None:
+        """Publish d_k (unless already sent) and d_{k+1} .. d_{k+lookahead}."""
+        first = k if self.next_k is None else max(k, self.next_k)
+        for j in range(first, k + self.lookahead + 1):
+            self._publish(j, stamp_ns + (j - k) * self.dt_ns)
+            self.ticker.stats.record(0.0, self._now())
+        self.next_k = max(first, k + self.lookahead + 1)
 
     def _flush_pending(self) -> None:
         if not self.started:
@@ -230,8 +298,7 @@ class PlayerNode(Node):
             self.get_logger().info('started (lockstep)')
         while self.pending:
             k, stamp_ns = self.pending.popleft()
-            self._publish(k, stamp_ns)
-            self.ticker.stats.record(0.0, self._now())
+            self._answer_clock(k, stamp_ns)
 
     # ------------------------------------------------------------------ housekeeping
 
@@ -246,7 +313,9 @@ class PlayerNode(Node):
         rate, jitter_rms, jitter_max = stats.window_report(self._now())
         problems = stats.missed + self.gate.duplicates + self.gate.backwards + \
             self.gate.off_grid + self.dropped_pending
-        if not self.started:
+        if not self.started and self.preroll_published:
+            state = 'pre-roll (d = 0): waiting for the plant start'
+        elif not self.started:
             state = f'waiting for {self.wait_for_subscribers} subscriber(s)'
         elif self.finished_passes and self.at_end != 'loop':
             state = 'finished'
@@ -264,6 +333,7 @@ class PlayerNode(Node):
             ('clock_duplicates', self.gate.duplicates),
             ('clock_backwards', self.gate.backwards), ('clock_off_grid', self.gate.off_grid),
             ('pending_dropped', self.dropped_pending),
+            ('preroll_published', self.preroll_published),
         ]
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values]
         arr = DiagnosticArray(status=[status])
@@ -283,8 +353,13 @@ def main(args: Optional[List[str]] = None) -> int:
             # Reported on stderr and as the exit code (a bad file or parameter).
             print(f'perturbation_player: error: {exc}', file=sys.stderr, flush=True)
             code = 2
-        while node is not None and rclpy.ok() and not node.done:
-            rclpy.spin_once(node, timeout_sec=0.1)
+        if node is not None:
+            # one executor for the whole run (rclpy.spin_once(node) would add and remove the
+            # node on the global executor at every call: per-tick overhead)
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            while rclpy.ok() and not node.done:
+                executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
