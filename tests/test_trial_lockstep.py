@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 from headneck_lab import bag
+from headneck_lab.trial_summary import read_trial
 from headneck_plant.testing import ros_test_env
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,4 +28,11 @@ def test_lockstep_trial_records_every_tick(tmp_path):
         assert counts[t] == ticks + 1, (t, counts[t], r.stdout)
     assert counts['/trunk/accel'] == ticks + 2, (counts['/trunk/accel'], r.stdout)
     assert 'deadline misses 0' in r.stdout
+    # independent reader (rosbags): every tick's state, command and perturbation, once each
+    n = read_trial(d)
+    assert n.t0_ns == 0 and n.plant.get('state') == 'finished', n.plant
+    for t in ('/headneck/joint_states', '/headneck/torque_cmd'):
+        assert n.distinct_from_t0[t] == n.from_t0[t] == ticks + 1, (t, n)
+    assert n.distinct_from_t0['/trunk/accel'] == ticks + 2, n
+    assert int(n.plant['tick']) == ticks and int(n.plant['deadline_misses']) == 0
     assert '0 stale left' in r.stdout

@@ -34,7 +34,7 @@ import sys
 import time
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
-from headneck_lab import bag
+from headneck_lab import bag, trial_summary
 from headneck_lab.stack import load_stack, NodeSpec, RECORDER, Stack, StackError, Wire
 
 EXIT_OK = 0
@@ -552,6 +552,13 @@ class Trial:
         print(f'  bag {d}: {s["messages"]} messages, {s["duration_ns"] / 1e9:.2f} s')
         for name, type_name, count in s['topics']:
             print(f'    {name:<26} {count:>7}  {type_name}')
+        try:
+            numbers = trial_summary.read_trial(d)
+        except Exception as exc:  # noqa: BLE001 - any reader failure is reported, not fatal
+            self.failures.append(f'bag: rosbags cannot read {d}: {type(exc).__name__}: {exc}')
+            return
+        for line in numbers.lines():
+            print(line)
 
 
 def parser() -> argparse.ArgumentParser:

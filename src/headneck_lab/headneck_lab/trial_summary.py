@@ -1,0 +1,117 @@
+"""The numbers of a finished trial, read from its bag with ``rosbags`` (ROS-free).
+
+``rosbags`` is an independent reader (not :mod:`headneck_lab.bag`, which wrote the bag), so
+the counts check the recording as ``ros2 bag info`` would. Ticks are told apart from the
+start gate's x_0 copies and the player's pre-roll by the plant's tick-0 stamp t0 (the latched
+``/headneck/plant_start``; lockstep: 0): a message stamped >= t0 belongs to the trial.
+
+Numbers (units in the names): messages per topic; per-tick topics counted from t0 (distinct
+stamps); the plant's last ``/diagnostics`` (whole-run tick rate Hz, deadline misses, tick
+jitter median/p99/max ms).
+"""
+
+from dataclasses import dataclass, field
+import math
+import os
+from pathlib import Path
+from typing import Dict, List, Optional
+
+TICK_TOPICS = ('/headneck/joint_states', '/headneck/torque_cmd', '/trunk/accel')
+"""Per-tick topics the summary counts from t0: states, commands, perturbations."""
+START_TOPIC = '/headneck/plant_start'
+DIAGNOSTICS = '/diagnostics'
+PLANT_STATUS = 'plant_node: plant'
+"""Name of the plant's DiagnosticStatus (headneck_plant.plant_node)."""
+
+
+@dataclass
+class TrialNumbers:
+    """What a bag says about a trial.
+
+    Attributes:
+        messages: messages per topic (every message in the bag).
+        t0_ns: the plant's tick-0 stamp (ns), None if /headneck/plant_start is absent.
+        from_t0: per tick topic, messages stamped >= t0 (all if t0 is None).
+        distinct_from_t0: the same, distinct stamps (a re-sent tick counts once).
+        before_t0: per tick topic, messages stamped < t0 (x_0 copies, pre-roll, answers).
+        plant: the plant's last diagnostics values (key -> text).
+    """
+
+    messages: Dict[str, int] = field(default_factory=dict)
+    t0_ns: Optional[int] = None
+    from_t0: Dict[str, int] = field(default_factory=dict)
+    distinct_from_t0: Dict[str, int] = field(default_factory=dict)
+    before_t0: Dict[str, int] = field(default_factory=dict)
+    plant: Dict[str, str] = field(default_factory=dict)
+
+    def plant_number(self, key: str) -> float:
+        """A plant diagnostics value as a float (nan if absent or not a number)."""
+        try:
+            return float(self.plant[key])
+        except (KeyError, ValueError):
+            return math.nan
+
+    @property
+    def deadline_miss_fraction(self) -> float:
+        """Deadline misses / ticks of the plant's last diagnostics (nan without ticks)."""
+        ticks = self.plant_number('tick')
+        misses = self.plant_number('deadline_misses')
+        return misses / ticks if ticks > 0 else math.nan
+
+    def lines(self) -> List[str]:
+        """The summary lines the launcher prints (indented two spaces)."""
+        out = []
+        if self.plant:
+            p = self.plant_number
+            out.append(
+                f'  plant: ticks {p("tick"):.0f}, tick rate {p("run_tick_rate_hz"):.3f} Hz '
+                f'(whole run), deadline misses {p("deadline_misses"):.0f} = '
+                f'{100 * self.deadline_miss_fraction:.3f} %, tick jitter median '
+                f'{p("run_jitter_p50_ms"):.3f} ms p99 {p("run_jitter_p99_ms"):.3f} ms max '
+                f'{p("run_jitter_max_ms"):.3f} ms, state {self.plant.get("state", "?")}')
+        else:
+            out.append('  plant: no plant /diagnostics in the bag')
+        t0 = 'none' if self.t0_ns is None else f'{self.t0_ns} ns'
+        out.append(f'  messages counted by rosbags from tick 0 (t0 {t0}):')
+        for topic in TICK_TOPICS:
+            out.append(f'    {topic:<24} {self.from_t0.get(topic, 0):>7} '
+                       f'({self.distinct_from_t0.get(topic, 0)} distinct stamps, '
+                       f'{self.before_t0.get(topic, 0)} before t0)')
+        return out
+
+
+def _stamp_ns(msg) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def read_trial(bag_dir: os.PathLike) -> TrialNumbers:
+    """Count a (closed or repaired) bag with rosbags; see :class:`TrialNumbers`."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out = TrialNumbers()
+    stamps: Dict[str, List[int]] = {t: [] for t in TICK_TOPICS}
+    with Reader(Path(bag_dir)) as reader:
+        for conn, _, raw in reader.messages():
+            topic = conn.topic
+            out.messages[topic] = out.messages.get(topic, 0) + 1
+            if topic in stamps:
+                stamps[topic].append(_stamp_ns(store.deserialize_cdr(raw, conn.msgtype)))
+            elif topic == START_TOPIC and out.t0_ns is None:
+                out.t0_ns = _stamp_ns_header(store.deserialize_cdr(raw, conn.msgtype))
+            elif topic == DIAGNOSTICS:
+                msg = store.deserialize_cdr(raw, conn.msgtype)
+                for st in msg.status:
+                    if st.name == PLANT_STATUS:
+                        out.plant = {kv.key: kv.value for kv in st.values}
+    t0 = out.t0_ns
+    for topic, values in stamps.items():
+        kept = [s for s in values if t0 is None or s >= t0]
+        out.from_t0[topic] = len(kept)
+        out.distinct_from_t0[topic] = len(set(kept))
+        out.before_t0[topic] = len(values) - len(kept)
+    return out
+
+
+def _stamp_ns_header(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
