@@ -200,12 +200,13 @@ def test_mpc_node_bad_config_exits_2(env, tmp_path: Path):
 def test_mpc_node_answers_the_realtime_plant(env, offline, tmp_path: Path):
     """Real time: plant on its 200 Hz wall timer, the MPC answers on arrival of each state.
 
-    Wiring only, on purpose: on a shared 2-core machine the MPC node (about 3 ms per state
-    under load) misses some 5 ms deadlines; each miss delays a command by one tick and the
-    paper-weight controller has little delay margin, so closed-loop stability in real time is
-    a benchmark question (coordinator), not a unit-test assertion. Checked over the first
-    100 commands: at least 80 % of the states after the first command are answered, every
-    command carries the stamp of a published state, effort only, no fallback.
+    Wiring only, on purpose: on a shared 2-core machine the MPC node (about 3-4 ms per state
+    under load) misses 5 ms deadlines; the plant rejects late commands as stale and holds
+    ever older torques, so closed-loop stability in real time is a benchmark question
+    (coordinator), not a unit-test assertion (the plant may stop at its limits). Checked
+    over the first (up to) 100 commands: at least 80 % of the states after the first command
+    are answered, every command carries the stamp of a published state, effort only, no
+    fallback.
     """
     probe = Probe(env)
     procs = {}
@@ -220,16 +221,20 @@ def test_mpc_node_answers_the_realtime_plant(env, offline, tmp_path: Path):
         procs['plant'] = (start_node('headneck_plant.plant_node', ros_args(
             {'mode': 'realtime', 'end_time': 0.0, 'marker_rate': 0.0}), env=env,
             log=plant_log), plant_log)
-        probe.spin_until(lambda: len(probe.commands) >= 100, MATCH_TIMEOUT,
-                         '100 realtime commands', procs)
-        probe.spin_until(lambda: probe.diags and int(probe.diags[-1]['answered']) >= 100,
+        plant = procs['plant'][0]
+        # until 100 commands, or the plant stopped at its limits (see the docstring)
+        probe.spin_until(lambda: len(probe.commands) >= 100 or plant.poll() is not None,
+                         MATCH_TIMEOUT, '100 realtime commands', procs)
+        n_cmd = len(probe.commands)
+        probe.spin_until(lambda: probe.diags and int(probe.diags[-1]['answered']) >= n_cmd,
                          5.0, 'MPC diagnostics', procs)
     finally:
         for proc, _ in procs.values():
             stop_process(proc)
         probe.close()
+    assert len(probe.commands) >= 20, procs['plant'][1].read_text()
     first = min(probe.commands)
-    last = sorted(probe.commands)[99]
+    last = sorted(probe.commands)[min(99, len(probe.commands) - 1)]
     stamps = [s for s in sorted(probe.states) if first <= s <= last]
     answered = [s for s in stamps if s in probe.commands]
     assert len(answered) >= 0.8 * len(stamps), (len(answered), len(stamps))

@@ -228,3 +228,20 @@ def test_head_in_space_output_term_keeps_the_head_upright_in_the_world(ctrl, dyn
     ctrl.set_weights(w_head_pitch_world=0.0, wn_head_pitch_world=0.0)
     assert abs(world_pitch(on)) < 0.5 * abs(world_pitch(off))
     assert ctrl.stats.fallbacks == 0
+
+
+def test_generated_code_matches_the_interpreted_functions(ctrl, dyn):
+    """The compiled preparation/feedback (generated C, patched HPIPM options) and the same
+    CasADi functions evaluated by CasADi itself agree to round-off (1e-12 N m) over 5 ticks."""
+    interp = RtiController(SETTINGS, dyn, compiled=False)
+    x = np.zeros(24)
+    x[:6] = [0.1, 0.02, -0.03, -0.05, 0.01, 0.02]
+    d = np.array([0.5, 0.1, 0.0, 0.0, 0.0, 0.2])
+    plant = PlantIntegrator(dyn)
+    for _ in range(5):
+        u_c = ctrl.make_step(x, d)
+        u_i = interp.make_step(x, d)
+        np.testing.assert_allclose(u_c, u_i, rtol=0, atol=1e-12)
+        ctrl.prepare()
+        interp.prepare()
+        x = plant.step(x, u_c, d)
