@@ -91,6 +91,7 @@ class _Links:
     com: list        # CoM positions, m
     jac_w: list      # angular velocity Jacobians, omega_rel = Jw qd
     joint2: Sym      # joint 2 position, m
+    axes: list       # the six joint axes (unit vectors), trunk frame
 
 
 def _links(body: BodyModel, q: Sym) -> _Links:
@@ -109,7 +110,44 @@ def _links(body: BodyModel, q: Sym) -> _Links:
     joint2 = rot1 @ ca.DM(body.joint2_position)
     com1 = rot1 @ ca.DM(in1.com)
     com2 = joint2 + rot2 @ ca.DM(in2.com)
-    return _Links([rot1, rot2], [com1, com2], [jac_w1, jac_w2], joint2)
+    return _Links([rot1, rot2], [com1, com2], [jac_w1, jac_w2], joint2, axes)
+
+
+def _newton_euler(body: BodyModel, links: _Links, qd: Sym, qdd: Sym, b: Sym) -> Sym:
+    """Joint torques (N m) of the rigid chain by recursive Newton-Euler, in trunk coordinates.
+
+    Same physics as the TMT form (tau = M qdd + h without passive terms) with far fewer
+    operations: velocities and accelerations run outwards from the trunk (angular velocity w,
+    angular acceleration alpha and proper acceleration s of its origin, b = [s, w, alpha]),
+    forces and moments run inwards; each joint torque is the outboard moment about its axis.
+    The gimbals' intermediate bodies are massless, so each gimbal's three axes share one point.
+    """
+    s, w, alpha = b[0:3], b[3:6], b[6:9]
+    omega, omega_dot = [], []
+    w_prev, wd_prev = w, alpha
+    for j in range(6):
+        w_rel = links.axes[j] * qd[j]
+        wd_prev = wd_prev + links.axes[j] * qdd[j] + ca.cross(w_prev, w_rel)
+        w_prev = w_prev + w_rel
+        omega.append(w_prev)
+        omega_dot.append(wd_prev)
+    w1, wd1, w2, wd2 = omega[2], omega_dot[2], omega[5], omega_dot[5]
+
+    def point_acc(base_acc: Sym, wv: Sym, wdv: Sym, r: Sym) -> Sym:
+        return base_acc + ca.cross(wdv, r) + ca.cross(wv, ca.cross(wv, r))
+
+    in1, in2 = body.link1_inertial(), body.link2_inertial()
+    p2, c1 = links.joint2, links.com[0]
+    r2 = links.com[1] - p2
+    a_p2 = point_acc(s, w1, wd1, p2)
+    f1 = in1.mass * point_acc(s, w1, wd1, c1)
+    f2 = in2.mass * point_acc(a_p2, w2, wd2, r2)
+    i1 = links.rot[0] @ ca.DM(in1.inertia) @ links.rot[0].T
+    i2 = links.rot[1] @ ca.DM(in2.inertia) @ links.rot[1].T
+    n2 = i2 @ wd2 + ca.cross(w2, i2 @ w2) + ca.cross(r2, f2)          # about joint 2
+    n1 = (i1 @ wd1 + ca.cross(w1, i1 @ w1) + ca.cross(c1, f1) + n2
+          + ca.cross(p2, f2))                                           # about joint 1
+    return ca.vertcat(*[ca.dot(links.axes[j], n1 if j < 3 else n2) for j in range(6)])
 
 
 class Dynamics:
@@ -119,7 +157,11 @@ class Dynamics:
 
     - ``forward(q, qd, tau, b) -> qdd``: joint accelerations (rad/s^2), b = base inputs (9).
     - ``mass_matrix(q) -> M`` and ``bias(q, qd, b) -> h`` with M qdd = tau - h
-      (h includes the passive joint torques with a minus sign).
+      (h includes the passive joint torques with a minus sign). M is the TMT form
+      T^T M T; h is evaluated by recursive Newton-Euler (``bias_tmt`` is the TMT form of the
+      same term, kept for the tests: they agree to round-off).
+    - ``inverse(q, qd, qdd, b) -> tau``: inverse dynamics M qdd + h (recursive Newton-Euler),
+      cheap to differentiate (the MPC's Jacobians).
     - ``ode_joint(xj, tau, b) -> xj_dot``: xj = [q, qd] (12), what the MPC predicts.
     - ``base_input(x, d) -> b``: base inputs from plant state x (24) and perturbation d (6).
     - ``ode_plant(x, tau, d) -> x_dot``: full plant state including trunk pose.
@@ -161,11 +203,21 @@ class Dynamics:
             mass += inr.mass * jac_t.T @ jac_t + jac_w.T @ inertia @ jac_w
             h += inr.mass * jac_t.T @ acc + jac_w.T @ ang
         p = body.passive
-        h += ca.DM(p.stiffness) * (q - ca.DM(p.neutral)) + ca.DM(p.damping) * qd
+        passive = ca.DM(p.stiffness) * (q - ca.DM(p.neutral)) + ca.DM(p.damping) * qd
+        h_tmt = h + passive
+        # The same equations evaluated recursively (Newton-Euler): equal to the TMT terms to
+        # round-off (test_dynamics_physics), about 4x fewer operations, which is what the plant
+        # step and the MPC's Jacobians pay for.
+        qdd_sym = ca.SX.sym('qdd', N_Q)
+        tau_id = _newton_euler(body, links, qd, qdd_sym, b) + passive
+        h = _newton_euler(body, links, qd, ca.SX.zeros(N_Q, 1), b) + passive
         qdd = ca.solve(mass, tau - h)
 
         self.mass_matrix = ca.Function('mass_matrix', [q], [mass], ['q'], ['M'])
         self.bias = ca.Function('bias', [q, qd, b], [h], ['q', 'qd', 'b'], ['h'])
+        self.bias_tmt = ca.Function('bias_tmt', [q, qd, b], [h_tmt], ['q', 'qd', 'b'], ['h'])
+        self.inverse = ca.Function('inverse_dynamics', [q, qd, qdd_sym, b], [tau_id],
+                                   ['q', 'qd', 'qdd', 'b'], ['tau'])
         self.forward = ca.Function('forward_dynamics', [q, qd, tau, b], [qdd],
                                    ['q', 'qd', 'tau', 'b'], ['qdd'])
 

@@ -276,3 +276,28 @@ def test_compiled_step_identical_to_sx():
     assert worst <= 1e-14
     with pytest.raises(ValueError, match='tau: expected 6'):
         c.step(np.zeros(24), np.zeros(5), np.zeros(6))
+
+
+def test_newton_euler_bias_and_inverse_equal_the_tmt_terms():
+    """The recursive Newton-Euler evaluation (used by forward and the MPC's Jacobians) equals
+    the TMT bias T^T M (convective + base) terms, and inverse(forward(tau)) = tau, to
+    round-off over random 3D states on a rotating, accelerating trunk, with passive terms."""
+    body = replace(_body(), passive=Passive(stiffness=(2.0,) * 6, damping=(0.3,) * 6,
+                                            neutral=(0.05,) * 6))
+    dyn = Dynamics(body)
+    rng = np.random.default_rng(7)
+    worst_bias = worst_inv = 0.0
+    for _ in range(300):
+        q = rng.uniform([-1.2, -0.9, -1.4] * 2, [1.2, 0.9, 1.4] * 2)
+        qd = rng.uniform(-5.0, 5.0, 6)
+        tau = rng.uniform(-20.0, 20.0, 6)
+        b = np.concatenate([rng.uniform(-20.0, 20.0, 3), rng.uniform(-3.0, 3.0, 3),
+                            rng.uniform(-50.0, 50.0, 3)])
+        h = np.asarray(dyn.bias(q, qd, b)).ravel()
+        h_tmt = np.asarray(dyn.bias_tmt(q, qd, b)).ravel()
+        worst_bias = max(worst_bias, np.max(np.abs(h - h_tmt)) / np.max(np.abs(h_tmt)))
+        qdd = dyn.forward_dynamics(q, qd, tau, b)
+        tau_back = np.asarray(dyn.inverse(q, qd, qdd, b)).ravel()
+        worst_inv = max(worst_inv, np.max(np.abs(tau_back - tau)) / np.max(np.abs(tau)))
+    assert worst_bias < 1e-12, worst_bias
+    assert worst_inv < 1e-10, worst_inv
