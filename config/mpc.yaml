@@ -14,6 +14,13 @@ mpc:
   w_qd: [1.0e+4, 1.0e+4, 1.0e+4, 4.6e+3, 4.6e+3, 4.6e+3]      # s^2/rad^2
   w_tau: [3.0e+2, 3.0e+2, 3.0e+2, 9.8e+1, 9.8e+1, 9.8e+1]     # 1/(N m)^2
   w_head_pitch_world: 0.0          # 1/rad^2, optional head-in-space output, off (ours)
+  # LSQ torque reference (ours): gravity = the static torque holding q = 0 against gravity in
+  # the current trunk orientation (trunk not accelerating), computed in the preparation. The
+  # head CoM is anterior of both joints (Mortensen 2014: 16.4 mm), so upright needs ~-0.62 N m
+  # of pitch torque; with the paper's literal r = 0 (zero) the head sags slowly (poles near
+  # -0.1 1/s, 0.02-0.03 rad in a 0.5 m/s^2 trial vs ~1e-3 rad of response). The paper's
+  # Fig. 1 geometry is unpublished, so its r = 0 may have meant a CoM above the joints.
+  torque_reference: gravity
   # Terminal LSQ weights (ours: equal to the stage state weights)
   wn_q: [7.4e+3, 7.4e+3, 7.4e+3, 9.5e+4, 9.5e+4, 9.5e+4]
   wn_qd: [1.0e+4, 1.0e+4, 1.0e+4, 4.6e+3, 4.6e+3, 4.6e+3]

@@ -10,8 +10,11 @@ with (A, B, E) the Jacobians at xj = 0, tau = u_g, b = b0 (trunk at rest) of the
 step (:func:`headneck_plant.integrator.rk4`, same dt and substeps) the MPC predicts with, and
 u_g = h(0, 0, b0) the static torque that holds upright (the head CoM lies forward of both
 joints, [M14] CoM x = 16.4 mm, so u_g = -0.62 N m on both pitch joints). The torque reference
-u_ref is 0 (the MPC's LSQ reference, ``torque_reference='zero'``, default) or u_g
-('gravity'). With v = u - u_ref the prediction is affine,
+u_ref is u_g (``torque_reference='gravity'``, default, as headneck_mpc's default LSQ torque
+reference) or 0 ('zero', the paper's literal r = 0). The nonlinear MPC evaluates u_g in the
+current trunk orientation; here it is taken at upright (exact while the trunk does not rotate,
+as under the paper's anterior-posterior perturbations). With v = u - u_ref the prediction is
+affine,
 x+ = A x + B v + E (b - b0) + B (u_ref - u_g), and the optimal first control is
 
     u_0 = u_ref - K xj - K_b (b - b0) - k_1
@@ -19,10 +22,11 @@ x+ = A x + B v + E (b - b0) + B (u_ref - u_g), and the optimal first control is
 (K: 6 x 12 on the joint state [q, qd], K_b: 6 x 9 on the base inputs, trunk frame, k_1 the
 constant from the gravity offset; zero for 'gravity'). With a zero reference upright is not
 an equilibrium: the loop settles slowly at a small offset (the constant input ``1`` of the
-closed loop below), as the nonlinear MPC does. Closing the feedback around the linearized
-plant step (24 states, same integrator as the plant) gives a linear time-invariant closed loop
-whose frequency response at the excited multisine lines and whose response to a whole trial
-cost micro- to milliseconds instead of a nonlinear simulation.
+closed loop below), as the nonlinear MPC with ``torque_reference: zero`` does. Closing the
+feedback around the linearized plant step (24 states, same integrator as the plant) gives a
+linear time-invariant closed loop whose frequency response at the excited multisine lines and
+whose response to a whole trial cost micro- to milliseconds instead of a nonlinear
+simulation.
 
 Units: x as in :mod:`headneck_plant.conventions` (rad, rad/s, m, m/s), u in N m, d in m/s^2
 and rad/s^2 (world), head outputs X_RH (m), x velocity (m/s), pitch (rad), pitch rate (rad/s).
@@ -134,19 +138,20 @@ class LinearMpcSpec:
     Attributes:
         dt: control step, s (paper: 0.005).
         horizon: prediction steps N (paper: 25).
-        substeps: RK4 substeps of the MPC's prediction model per step.
+        substeps: RK4 substeps of the MPC's prediction model per step (default 1, as
+            headneck_mpc's MpcSettings.substeps).
         plant_substeps: RK4 substeps of the plant integrator per tick.
         weights: LSQ weights.
-        torque_reference: 'zero' (the MPC's LSQ reference) or 'gravity' (the static torque
-            holding upright).
+        torque_reference: 'gravity' (default: the static torque holding upright, as the
+            MPC's default) or 'zero' (the paper's literal r = 0).
     """
 
     dt: float = 0.005
     horizon: int = 25
-    substeps: int = 2
+    substeps: int = 1
     plant_substeps: int = 2
     weights: MpcWeights = field(default_factory=default_weights)
-    torque_reference: str = 'zero'
+    torque_reference: str = 'gravity'
 
     def __post_init__(self) -> None:
         if self.torque_reference not in ('gravity', 'zero'):
@@ -164,7 +169,7 @@ class LinearModel:
     :data:`HEAD_SIGNALS`, 4x24).
     """
 
-    def __init__(self, dynamics: Dynamics, dt: float = 0.005, substeps: int = 2,
+    def __init__(self, dynamics: Dynamics, dt: float = 0.005, substeps: int = 1,
                  plant_substeps: int = 2) -> None:
         # numpy only (no CasADi objects kept): the model pickles into worker processes.
         self.dt = dt
@@ -213,7 +218,8 @@ def lq_gain(model: LinearModel, weights: MpcWeights, horizon: int,
     Riccati recursion on the state augmented with the held base-input deviation and a
     constant, z = [xj, b - b0, 1], z+ = [[A, E, c], [0, I, 0], [0, 0, 1]] z + [B; 0; 0] v with
     c = B (u_ref - u_g) and v = u - u_ref; terminal weight diag(Q_N, 0, 0).
-    u_0 = u_ref - K xj - K_b (b - b0) - k_1. ``u_ref`` default 0 (the MPC's LSQ reference).
+    u_0 = u_ref - K xj - K_b (b - b0) - k_1. ``u_ref`` default 0 (the paper's literal
+    reference; pass ``model.u_gravity`` for the MPC's default gravity reference).
     """
     if horizon < 1:
         raise ValueError(f'horizon must be >= 1, got {horizon}')
@@ -365,8 +371,14 @@ def _with_constant(d: np.ndarray) -> np.ndarray:
 
 
 def closed_loop(model: LinearModel, weights: MpcWeights, horizon: int,
-                torque_reference: str = 'zero') -> LinearClosedLoop:
-    """Close the linear MPC of ``weights`` around the linearized plant step."""
+                torque_reference: str = 'gravity') -> LinearClosedLoop:
+    """Close the linear MPC of ``weights`` around the linearized plant step.
+
+    ``torque_reference``: 'gravity' (default, u_ref = u_g: upright is the equilibrium) or
+    'zero'."""
+    if torque_reference not in ('gravity', 'zero'):
+        raise ValueError(f"torque_reference must be 'gravity' or 'zero', got "
+                         f'{torque_reference!r}')
     u_ref = model.u_gravity if torque_reference == 'gravity' else np.zeros(N_Q)
     k, kb, k1 = lq_gain(model, weights, horizon, u_ref)
     sel = np.zeros((N_JOINT_STATE, N_STATE))

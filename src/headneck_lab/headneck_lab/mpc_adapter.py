@@ -44,9 +44,10 @@ def default_settings(mpc_config: Optional[Path] = None) -> Any:
 
 
 def linear_spec(settings: Any, weights: Optional[MpcWeights] = None) -> LinearMpcSpec:
-    """The linear MPC matching ``settings`` (dt, horizon, substeps, weights; zero torque ref)."""
+    """The linear MPC matching ``settings`` (dt, horizon, substeps, weights, torque reference)."""
     return LinearMpcSpec(dt=settings.dt, horizon=settings.horizon, substeps=settings.substeps,
-                         weights=weights or weights_from_settings(settings))
+                         weights=weights or weights_from_settings(settings),
+                         torque_reference=settings.torque_reference)
 
 
 def rti_controller(dynamics: Dynamics, weights: Optional[MpcWeights] = None,

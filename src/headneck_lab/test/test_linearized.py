@@ -84,23 +84,27 @@ def test_linear_vs_nonlinear_plant_small_perturbation(dyn, model):
         assert _rel_rms(res.signals[k], y[:, i]) < 0.03, k
 
 
-@pytest.mark.xfail(strict=False, reason='open (issue 5 report): x_rh of the in-progress RTI '
-                   'solver sags differently from the linear path (pitch rates agree); an '
-                   'earlier run of the same solver agreed to 0.2 %')
 def test_linear_vs_rti_closed_loop(dyn, model):
-    # The nonlinear RTI MPC (headneck_mpc) against the linear fast path, small perturbation:
-    # bounds inactive, so they agree to second order; 5 % relative RMS (our tolerance; the
-    # measured agreement is reported by the coordinator's benchmark).
+    # The nonlinear RTI MPC (headneck_mpc, gravity torque reference) against the linear fast
+    # path (same reference, same prediction substeps), small perturbation: bounds inactive,
+    # so they differ by second-order terms only. Measured: the relative difference grows
+    # linearly with the amplitude (0.4-0.5 % at 0.05 m/s^2, 0.6-2.0 % at 0.2 m/s^2, the
+    # converged SQP alike, so it is not the RTI lag): the nonlinear MPC re-linearizes under
+    # the trunk acceleration (the anterior head CoM makes the gravity stiffness depend on
+    # a_x: d^2 tau / dq da_x = -m r_x), while the linear controller on the nonlinear plant
+    # matches the linear loop to 0.2 %. At 0.1 m/s^2: tolerance 2 % (ours), measured <= 1 %.
     solver = pytest.importorskip('headneck_mpc.solver')
     from headneck_mpc.ocp import MpcSettings
-    settings = MpcSettings()
+    settings = MpcSettings(feedback_budget_ms=float('inf'))
+    assert settings.torque_reference == 'gravity'
     ctrl = solver.RtiController(settings, dyn)
-    d = Multisine(2.0, periods=1, rms=0.2).samples(0.005)[:800]
+    lin = LinearModel(dyn, settings.dt, settings.substeps)
+    d = Multisine(2.0, periods=1, rms=0.1).samples(0.005)[:800]
     res = simulate(ctrl, dyn, d)
     assert res.completed
-    y = closed_loop(model, default_weights(), settings.horizon).simulate_fast(d)
+    y = closed_loop(lin, default_weights(), settings.horizon).simulate_fast(d)
     for i, k in enumerate(HEAD_SIGNALS):
-        assert _rel_rms(res.signals[k], y[:, i]) < 0.05, k
+        assert _rel_rms(res.signals[k], y[:, i]) < 0.02, k
 
 
 def test_weights_validation():
@@ -108,3 +112,13 @@ def test_weights_validation():
         MpcWeights((1.0,) * 12, (0.0,) * 6, (1.0,) * 12)
     with pytest.raises(ValueError, match='unknown MPC weight'):
         MpcWeights.from_dict({'q_neck': 1.0})
+
+
+def test_gravity_reference_keeps_upright_at_rest(model):
+    # With u_ref = u_g upright rest is the equilibrium of the linear loop: zero response to
+    # d = 0 (exactly, no constant forcing); with u_ref = 0 the constant input drives a sag.
+    d = np.zeros((2000, 6))
+    y_g = closed_loop(model, default_weights(), 25, 'gravity').simulate(d)
+    y_0 = closed_loop(model, default_weights(), 25, 'zero').simulate(d)
+    assert np.max(np.abs(y_g)) < 1e-12
+    assert abs(y_0[-1, 2]) > 1e-3     # pitch offset after 10 s, rad

@@ -13,11 +13,25 @@ trunk orientation and angular velocity are held at the measured values and the p
 is held at the latest sample (or taken from an optional preview), so b_k is known at every
 stage.
 
-Cost (ACADO LSQ form, reference 0, diagonal weights):
+Cost (ACADO LSQ form, diagonal weights, state reference 0):
 
     0.5 * sum_{k<N} || y_k ||^2_W + 0.5 * || y_N ||^2_WN
-    y_k = [q_k (6), qd_k (6), tau_k (6), (head pitch in world)_k]   (stage, 19 entries)
-    y_N = [q_N (6), qd_N (6), (head pitch in world)_N]              (terminal, 13 entries)
+    y_k = [q_k (6), qd_k (6), tau_k - u_ref (6), (head pitch in world)_k]   (stage, 19)
+    y_N = [q_N (6), qd_N (6), (head pitch in world)_N]                      (terminal, 13)
+
+Torque reference u_ref (setting ``torque_reference``):
+
+- ``gravity`` (default): the static torque that holds q = 0 against gravity in the current
+  trunk orientation with the trunk not accelerating, u_ref = Dynamics.bias(0, 0, b_g) with
+  b_g = [R(rpy)^T (0, 0, g), 0, 0] (:func:`gravity_torque`). It is computed inside the
+  compiled preparation from the measured trunk rpy (a run-time input: no recompilation per
+  orientation). Why: the head CoM lies anterior of both joints (Mortensen 2014 skull CoM
+  16.4 mm forward of C0/C1, references.md), so upright needs about -0.62 N m on both pitch
+  joints in our body. With a zero torque reference the optimum trades that torque against the
+  angle error: the head sags slowly (closed-loop poles near -0.1 1/s) and in a 0.5 m/s^2
+  trial the drift (0.02-0.03 rad) dwarfs the perturbation response (1e-3 rad).
+- ``zero``: the paper's literal reference r = 0 (its Fig. 1 geometry is unpublished; with a
+  CoM above the joints zero and gravity coincide).
 
 The head-in-space pitch output (pitch of the head in the world frame, rad) is off by default
 (weight 0). Constraints: state bounds on q and qd (per DoF; the paper bounds the two pitch
@@ -117,6 +131,9 @@ class MpcSettings:
             fell over (PASSIVE waiting loses the gain).
         converged_tol: step-norm tolerance of the converged (SQP) mode.
         converged_iter_max: iteration limit of the converged (SQP) mode.
+        torque_reference: LSQ torque reference, 'gravity' (default: the static torque holding
+            q = 0 in the current trunk orientation, see the module docstring) or 'zero' (the
+            paper's literal r = 0). A run-time input of the compiled code.
     """
 
     body_file: str = 'body_50th_male.yaml'
@@ -144,6 +161,7 @@ class MpcSettings:
     prepare_openmp: bool = False
     converged_tol: float = 1e-9
     converged_iter_max: int = 50
+    torque_reference: str = 'gravity'
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -166,11 +184,17 @@ class MpcSettings:
         """(lower, upper) torque bounds (6), N m."""
         return np.array(self.tau_min), np.array(self.tau_max)
 
+    def torque_reference_gain(self) -> float:
+        """1.0 for the 'gravity' torque reference, 0.0 for 'zero' (the compiled input)."""
+        return 1.0 if self.torque_reference == 'gravity' else 0.0
+
 
 _VECTOR_FIELDS = ('w_q', 'w_qd', 'w_tau', 'wn_q', 'wn_qd', 'q_min', 'q_max', 'qd_min', 'qd_max',
                   'tau_min', 'tau_max')
 _INT_FIELDS = ('horizon', 'substeps', 'qp_iter_max', 'relax_ticks', 'converged_iter_max')
 _BOOL_FIELDS = ('prepare_openmp',)
+TORQUE_REFERENCES = ('gravity', 'zero')
+"""Allowed values of MpcSettings.torque_reference."""
 
 
 def _validate(s: MpcSettings) -> None:
@@ -209,6 +233,9 @@ def _validate(s: MpcSettings) -> None:
                 raise MpcConfigError(f'mpc.{lo}[{i}] = {a} must be < mpc.{hi}[{i}] = {b}')
     if any(math.isinf(c) for c in (*s.tau_min, *s.tau_max)):
         raise MpcConfigError('mpc.tau_min/tau_max: torque bounds must be finite')
+    if s.torque_reference not in TORQUE_REFERENCES:
+        raise MpcConfigError(f'mpc.torque_reference: expected one of {TORQUE_REFERENCES}, got '
+                             f'{s.torque_reference!r}')
 
 
 def _parse_number(v: Any, where: str) -> float:
@@ -245,6 +272,11 @@ def settings_from_dict(tree: Mapping[str, Any], where: str = 'mpc') -> MpcSettin
             if not isinstance(value, (list, tuple)):
                 raise MpcConfigError(f'{path}: expected a list of {N_Q} numbers, got {value!r}')
             kwargs[key] = tuple(_parse_number(v, f'{path}[{i}]') for i, v in enumerate(value))
+        elif key == 'torque_reference':
+            if value not in TORQUE_REFERENCES:
+                raise MpcConfigError(f'{path}: expected one of {TORQUE_REFERENCES}, got '
+                                     f'{value!r}')
+            kwargs[key] = value
         elif key in _BOOL_FIELDS:
             if not isinstance(value, bool):
                 raise MpcConfigError(f'{path}: expected true or false, got {value!r}')
@@ -328,7 +360,9 @@ def ode_jacobian(dynamics: Dynamics) -> ca.Function:
     mass = dynamics.mass_matrix(q)
     h = dynamics.bias(q, qd, b)
     z = ca.vertcat(q, qd, tau, b)
-    residual = tau - h - mass @ acc
+    # inverse dynamics (recursive Newton-Euler): its derivative costs ~4x fewer operations
+    # than differentiating M(q) acc + h of the TMT form (same equations, round-off apart)
+    residual = tau - dynamics.inverse(q, qd, acc, b)
     g = ca.jacobian(residual, z)
     qdd = _cholesky_solve(mass, tau - h)
     g = ca.substitute(g, acc, qdd)
@@ -385,21 +419,37 @@ def head_pitch_world(body_q: ca.SX, rpy_trunk: ca.SX) -> ca.SX:
     return angles_of(rot)[0]
 
 
+def gravity_torque(dynamics: Dynamics) -> ca.Function:
+    """``gravity_torque(rpy) -> tau (6)``: the static joint torques (N m) that hold q = 0,
+    qd = 0 against gravity with the trunk at orientation rpy (rad, trunk-to-world
+    ``rpy_matrix``) and not accelerating: Dynamics.bias(0, 0, b_g), b_g = [R^T (0, 0, g), 0,
+    0] (the base input of a resting trunk, gravity g of the body model, m/s^2)."""
+    rpy = ca.SX.sym('rpy', 3)
+    g = dynamics.body.gravity
+    s = rpy_matrix(rpy).T @ ca.vertcat(0.0, 0.0, g)
+    b = ca.vertcat(s, ca.SX.zeros(NB - 3))
+    tau = dynamics.bias(ca.SX.zeros(N_Q), ca.SX.zeros(N_Q), b)
+    return ca.Function('gravity_torque', [rpy], [tau], ['rpy'], ['tau'])
+
+
 def lsq_functions() -> Tuple[ca.Function, ca.Function]:
     """Stage and terminal LSQ residuals with their Jacobians.
 
-    ``stage_lsq(x, u, rpy) -> (y (19), Jy (19 x 18))`` and
+    ``stage_lsq(x, u, rpy, u_ref) -> (y (19), Jy (19 x 18))`` with the torque residual
+    u - u_ref (u_ref: the torque reference, N m) and
     ``terminal_lsq(x, rpy) -> (yN (13), JyN (13 x 12))``; rpy = trunk orientation held over the
     horizon (for the head-in-space output).
     """
     x = ca.SX.sym('x', NX)
     u = ca.SX.sym('u', NU)
     rpy = ca.SX.sym('rpy', 3)
+    u_ref = ca.SX.sym('u_ref', NU)
     pitch = head_pitch_world(x[:N_Q], rpy)
-    y = ca.vertcat(x, u, pitch)
+    y = ca.vertcat(x, u - u_ref, pitch)
     yn = ca.vertcat(x, pitch)
-    stage = ca.Function('stage_lsq', [x, u, rpy], [y, ca.jacobian(y, ca.vertcat(x, u))],
-                        ['x', 'u', 'rpy'], ['y', 'Jy'])
+    stage = ca.Function('stage_lsq', [x, u, rpy, u_ref],
+                        [y, ca.jacobian(y, ca.vertcat(x, u))],
+                        ['x', 'u', 'rpy', 'u_ref'], ['y', 'Jy'])
     term = ca.Function('terminal_lsq', [x, rpy], [yn, ca.jacobian(yn, x)], ['x', 'rpy'],
                        ['yN', 'JyN'])
     return stage, term

@@ -49,7 +49,7 @@ from headneck_plant.conventions import N_PERTURBATION, N_STATE, STATE_RPY_BASE
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.integrator import rk4
 from headneck_mpc.ocp import (
-    lsq_functions, MpcConfigError, MpcSettings, NB, NU, NX, NY, NYN, OcpLayout,
+    gravity_torque, lsq_functions, MpcConfigError, MpcSettings, NB, NU, NX, NY, NYN, OcpLayout,
     rk4_sensitivities, WEIGHT_FIELDS)
 
 HPIPM_MODE = 'speed_abs'
@@ -135,8 +135,10 @@ def _casadi_dirs() -> Tuple[str, str]:
 class _Problem:
     """The OCP as CasADi functions, sparsities and index layout (shared by both controllers).
 
-    ``prepare(w, bbar, rpy, wy, wyn) -> (H, g, A, gaps, E)``: the QP data at the linearization
-    point w (n_w) with base inputs bbar (9 x N), trunk rpy (3) and LSQ weights.
+    ``prepare(w, bbar, rpy, wy, wyn, tref) -> (H, g, A, gaps, E)``: the QP data at the
+    linearization point w (n_w) with base inputs bbar (9 x N), trunk rpy (3), LSQ weights and
+    the torque-reference gain tref (1: u_ref = gravity_torque(rpy), 0: u_ref = 0; see
+    headneck_mpc.ocp).
     ``feedback(H, g, A, gaps, E, db, lbw, ubw) -> (dw, lam_x, lam_a, cost)``: the QP solved by
     HPIPM, gaps corrected by E_k db_k, bounds lbw <= dw <= ubw.
     """
@@ -149,6 +151,7 @@ class _Problem:
         self.layout = OcpLayout(n)
         self.step_sens = rk4_sensitivities(dynamics, settings.dt, settings.substeps)
         self.stage_lsq, self.terminal_lsq = lsq_functions()
+        self.gravity_torque = gravity_torque(dynamics)
         self.base_input_map = dynamics.base_input.map(n)
         parallel = 'openmp' if settings.prepare_openmp else 'serial'
 
@@ -157,11 +160,14 @@ class _Problem:
         rpy = ca.MX.sym('rpy', 3)
         wy = ca.MX.sym('wy', NY)
         wyn = ca.MX.sym('wyn', NYN)
+        tref = ca.MX.sym('tref')
+        u_ref = tref * self.gravity_torque(rpy)
         stages = ca.reshape(w[:n * nxu], nxu, n)
         xs, us, x_last = stages[:NX, :], stages[NX:, :], w[n * nxu:]
         xnext, a_all, b_all, e_all = self.step_sens.map(n, parallel)(xs, us, bbar)
         gaps = ca.vec(xnext - ca.horzcat(xs[:, 1:], x_last))
-        y, jy = self.stage_lsq.map(n, 'serial')(xs, us, ca.repmat(rpy, 1, n))
+        y, jy = self.stage_lsq.map(n, 'serial')(xs, us, ca.repmat(rpy, 1, n),
+                                                ca.repmat(u_ref, 1, n))
         yn, jyn = self.terminal_lsq(x_last, rpy)
         h_blocks, g_blocks, a_rows = [], [], []
         for k in range(n):
@@ -182,8 +188,8 @@ class _Problem:
         self.h_sparsity = hess.sparsity()
         self.a_sparsity = amat.sparsity()
         self.prepare = ca.Function(
-            'mpc_prepare', [w, bbar, rpy, wy, wyn], [hess, grad, amat, gaps, e_all],
-            ['w', 'bbar', 'rpy', 'wy', 'wyn'], ['H', 'g', 'A', 'gaps', 'E'])
+            'mpc_prepare', [w, bbar, rpy, wy, wyn, tref], [hess, grad, amat, gaps, e_all],
+            ['w', 'bbar', 'rpy', 'wy', 'wyn', 'tref'], ['H', 'g', 'A', 'gaps', 'E'])
 
         h_in = ca.MX.sym('H', self.h_sparsity)
         a_in = ca.MX.sym('A', self.a_sparsity)
@@ -359,7 +365,8 @@ class RtiController:
         self._w = np.zeros(n_w)
         self._b = np.zeros((n, NB))          # C order = the 9 x N column-major argument
         self._prep = _Buffered(self._prepare_fn, {0: self._w, 1: self._b})
-        self._rpy, self._wy, self._wyn = self._prep.args[2:5]
+        self._rpy, self._wy, self._wyn, self._tref = self._prep.args[2:6]
+        self._tref[:] = settings.torque_reference_gain()
         self._db = np.zeros((n, NB))
         self._lbw_buf = np.zeros(n_w)
         self._ubw_buf = np.zeros(n_w)
@@ -415,6 +422,17 @@ class RtiController:
         self._wyn[:] = self.settings.terminal_weights()
         self._prepared = False
 
+    def set_torque_reference(self, kind: str) -> None:
+        """Switch the LSQ torque reference ('gravity' or 'zero', see headneck_mpc.ocp) at run
+        time (a compiled input, no recompilation); takes effect at the next preparation.
+
+        Raises:
+            MpcConfigError: unknown kind.
+        """
+        self.settings = replace(self.settings, torque_reference=kind)   # validates
+        self._tref[:] = self.settings.torque_reference_gain()
+        self._prepared = False
+
     def inject_fault(self, kind: str, ticks: int = 1) -> None:
         """Testing aid: make the next ``ticks`` feedback phases fail as ``kind``
         ('qp_failure', 'nonfinite' or 'budget'), exercising the fallback path."""
@@ -463,10 +481,17 @@ class RtiController:
             raise ValueError('x/d: non-finite value')
         return x, d
 
-    def _cold_start(self, xj: np.ndarray, b: np.ndarray) -> None:
+    def torque_reference(self, rpy: np.ndarray) -> np.ndarray:
+        """The LSQ torque reference u_ref (6, N m) at trunk orientation rpy (rad)."""
+        gain = self.settings.torque_reference_gain()
+        return gain * np.asarray(self.problem.gravity_torque(rpy)).ravel()
+
+    def _cold_start(self, xj: np.ndarray, b: np.ndarray, rpy: np.ndarray) -> None:
+        """Initial guess: the measured state held over the horizon, controls = u_ref."""
         lay = self.layout
         self._w[:] = 0.0
         self._w[lay.x_index] = xj
+        self._w[lay.u_index] = self.torque_reference(rpy)
         self._b[:] = b
         self._have_traj = True
 
@@ -506,7 +531,7 @@ class RtiController:
         xj = x[:NX]
         b = self.base_inputs(x, d, d_preview)
         if not self._have_traj:
-            self._cold_start(xj, b)
+            self._cold_start(xj, b, x[STATE_RPY_BASE])
             self._prepared = False
         if not self._prepared:
             self._rpy[:] = x[STATE_RPY_BASE]
@@ -685,10 +710,11 @@ class ConvergedController:
         xs = [w[lay.x_index[k].tolist()] for k in range(n + 1)]
         us = [w[lay.u_index[k].tolist()] for k in range(n)]
         wy, wyn = s.stage_weights(), s.terminal_weights()
+        u_ref = s.torque_reference_gain() * gravity_torque(self.dynamics)(p_rpy)
         cost = 0
         gaps = []
         for k in range(n):
-            y = stage_lsq(xs[k], us[k], p_rpy)[0]
+            y = stage_lsq(xs[k], us[k], p_rpy, u_ref)[0]
             cost += 0.5 * ca.sum1(wy * y ** 2)
             gaps.append(step(xs[k], us[k], p_b[:, k]) - xs[k + 1])
         yn = terminal_lsq(xs[n], p_rpy)[0]

@@ -7,12 +7,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from headneck_plant.dynamics import resting_base_input
+from headneck_plant.dynamics import resting_base_input, rpy_matrix
 from headneck_plant.integrator import rk4
 from headneck_plant.resources import config_path
 from headneck_mpc.ocp import (
-    load_mpc_settings, lsq_functions, MpcConfigError, MpcSettings, NU, NX, ode_jacobian,
-    OcpLayout, prediction_dynamics, rk4_sensitivities, settings_from_dict)
+    gravity_torque, load_mpc_settings, lsq_functions, MpcConfigError, MpcSettings, NU, NX,
+    ode_jacobian, OcpLayout, prediction_dynamics, rk4_sensitivities, settings_from_dict)
 
 
 @pytest.fixture(scope='module')
@@ -48,6 +48,7 @@ def test_defaults_are_the_paper_weights_and_file_matches():
     ({'weights': 1}, 'weights'),
     ({'tau_max': ['.inf'] * 6}, 'tau_min/tau_max'),
     ({'prepare_openmp': 2}, 'prepare_openmp'),
+    ({'torque_reference': 'upright'}, 'torque_reference'),
 ])
 def test_bad_settings_name_the_field(tree, field):
     with pytest.raises(MpcConfigError, match=field.replace('[', r'\[').replace(']', r'\]')):
@@ -117,16 +118,18 @@ def test_lsq_jacobians_match_finite_differences():
     stage, term = lsq_functions()
     rng = np.random.default_rng(3)
     x, u, rpy = rng.uniform(-0.4, 0.4, NX), rng.uniform(-5, 5, NU), rng.uniform(-0.3, 0.3, 3)
-    y, jy = (np.asarray(v) for v in stage(x, u, rpy))
-    np.testing.assert_array_equal(y.ravel()[:NX + NU], np.concatenate([x, u]))
+    u_ref = rng.uniform(-1, 1, NU)
+    y, jy = (np.asarray(v) for v in stage(x, u, rpy, u_ref))
+    np.testing.assert_array_equal(y.ravel()[:NX], x)
+    np.testing.assert_allclose(y.ravel()[NX:NX + NU], u - u_ref, rtol=0, atol=1e-15)
     z0 = np.concatenate([x, u])
     eps = 1e-7
     for i in range(z0.size):
         zp, zm = z0.copy(), z0.copy()
         zp[i] += eps
         zm[i] -= eps
-        col = (np.asarray(stage(zp[:NX], zp[NX:], rpy)[0]).ravel()
-               - np.asarray(stage(zm[:NX], zm[NX:], rpy)[0]).ravel()) / (2 * eps)
+        col = (np.asarray(stage(zp[:NX], zp[NX:], rpy, u_ref)[0]).ravel()
+               - np.asarray(stage(zm[:NX], zm[NX:], rpy, u_ref)[0]).ravel()) / (2 * eps)
         np.testing.assert_allclose(jy[:, i], col, rtol=1e-6, atol=1e-8)
     yn, jyn = (np.asarray(v) for v in term(x, rpy))
     np.testing.assert_allclose(yn.ravel()[-1], y.ravel()[-1])
@@ -137,7 +140,7 @@ def test_head_pitch_world_is_trunk_plus_joint_pitch_in_the_sagittal_plane():
     stage, _ = lsq_functions()
     x = np.zeros(NX)
     x[0], x[3] = 0.1, 0.2
-    y = np.asarray(stage(x, np.zeros(NU), [0.0, -0.05, 0.0])[0]).ravel()
+    y = np.asarray(stage(x, np.zeros(NU), [0.0, -0.05, 0.0], np.zeros(NU))[0]).ravel()
     assert y[-1] == pytest.approx(0.25, abs=1e-12)
 
 
@@ -151,3 +154,19 @@ def test_layout_round_trip():
     xs2, us2 = lay.split(w)
     np.testing.assert_array_equal(xs2, xs)
     np.testing.assert_array_equal(us2, us)
+
+
+@pytest.mark.parametrize('rpy', [(0.0, 0.0, 0.0), (0.1, -0.2, 0.3), (0.0, 0.3, 0.0)])
+def test_gravity_torque_holds_upright_in_any_trunk_orientation(dyn, rpy):
+    # The torque reference: with it applied and the trunk at rest (tilted by rpy), q = 0 is an
+    # equilibrium of the joint model (qdd = 0 to round-off, 1e-10 rad/s^2).
+    tau = np.asarray(gravity_torque(dyn)(rpy)).ravel()
+    s = rpy_matrix(np.array(rpy)).T @ np.array([0.0, 0.0, dyn.body.gravity])
+    b = np.concatenate([np.asarray(s).ravel(), np.zeros(6)])
+    xdot = np.asarray(dyn.ode_joint(np.zeros(NX), tau, b)).ravel()
+    np.testing.assert_allclose(xdot, 0.0, atol=1e-10)
+    if rpy == (0.0, 0.0, 0.0):
+        # Anterior head CoM (Mortensen 2014): both pitch joints need an extension (negative)
+        # torque of the same size; roll and yaw need none.
+        assert tau[0] < -0.1 and tau[3] < -0.1
+        np.testing.assert_allclose(tau[[1, 2, 4, 5]], 0.0, atol=1e-12)

@@ -7,7 +7,7 @@ import pytest
 
 from headneck_plant.integrator import PlantIntegrator
 from perturbation_player.signals import load_profile
-from headneck_mpc.ocp import MpcSettings, prediction_dynamics
+from headneck_mpc.ocp import MpcConfigError, MpcSettings, prediction_dynamics
 from headneck_mpc.simulate import run_closed_loop
 from headneck_mpc.solver import (
     ControllerStats, ConvergedController, HPIPM_ARG_MARKER, HPIPM_ITER_MARKER,
@@ -34,6 +34,7 @@ def ctrl(rti):
     rti.reset()
     rti.stats = ControllerStats()    # counters per test (the compiled controller is shared)
     rti.set_weights(**{k: getattr(SETTINGS, k) for k in ('w_q', 'w_qd', 'w_tau')})
+    rti.set_torque_reference(SETTINGS.torque_reference)
     return rti
 
 
@@ -86,6 +87,32 @@ def test_stable_under_the_four_bandwidth_multisines(ctrl, dyn, profile):
     # mu0 = 1e4; 8 would mean the tuned barrier start no longer fits the problem)
     its = np.array(ctrl.stats.qp_iter_history)[-len(d):]
     assert ctrl.stats.qp_status == 0 and 1 <= its.max() <= 8
+
+
+@pytest.mark.parametrize('rpy', [(0.0, 0.0, 0.0), (0.0, 0.2, 0.0), (0.1, -0.15, 0.3)])
+def test_head_stays_upright_at_rest_with_the_gravity_torque_reference(ctrl, dyn, rpy):
+    # Trunk at rest (upright or tilted by rpy, rad), head starting at q = 0: with the gravity
+    # torque reference q = 0 is the MPC's equilibrium, so the head stays there. 10 s (2000
+    # ticks); tolerance 1e-8 rad (round-off of the QP at tol 1e-6 keeps it ~1e-10).
+    assert SETTINGS.torque_reference == 'gravity'
+    x0 = np.zeros(24)
+    x0[18:21] = rpy
+    res = run_closed_loop(ctrl, dyn, x0, np.zeros((2000, 6)))
+    assert np.max(np.abs(res.x[:, :12])) < 1e-8, np.max(np.abs(res.x[:, :12]), axis=0)
+    u_g = ctrl.torque_reference(np.array(rpy))
+    np.testing.assert_allclose(res.u[-1], u_g, atol=1e-6)
+    assert ctrl.stats.fallbacks == 0
+
+
+def test_zero_torque_reference_lets_the_head_sag(ctrl, dyn):
+    # The paper's literal r = 0 with our anterior head CoM: q = 0 is not an equilibrium, the
+    # head drifts (slow mode; measured 7.6e-3 rad of head pitch after 2 s) to an offset.
+    ctrl.set_torque_reference('zero')
+    res = run_closed_loop(ctrl, dyn, np.zeros(24), np.zeros((400, 6)))
+    assert abs(res.head_pitch[-1]) > 1e-3, res.head_pitch[-1]
+    assert abs(res.head_pitch[-1]) > abs(res.head_pitch[200]) > 1e-4   # still drifting
+    with pytest.raises(MpcConfigError, match='torque_reference'):
+        ctrl.set_torque_reference('upright')
 
 
 def test_fallback_on_injected_failures_and_recovery(ctrl, dyn):
