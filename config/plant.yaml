@@ -14,7 +14,7 @@
     max_linear_accel: 50.0     # m/s^2, |a| of /trunk/accel, ours (5 g)
     max_angular_accel: 100.0   # rad/s^2, |alpha| of /trunk/accel, ours
     perturbation_max_age: 0.05 # s, realtime: older perturbations are stale (ours: 10 ticks)
-    command_max_age: 0.0       # s, realtime: >0 holds late commands (0: strict, only u_k)
+    command_max_age: 0.010     # s, realtime: late commands up to 2 ticks old are held (ours)
     require_perturbation: true # lockstep: wait for d_k too; realtime: count perturbation misses
     backend: auto              # compiled | casadi | auto (compiled, else casadi)
     marker_rate: 30.0          # Hz (rounded to whole ticks: every 7th tick = 28.6 Hz), 0 = off

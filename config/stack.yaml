@@ -1,6 +1,6 @@
 # The whole trial for launch_trial (headneck_lab.launcher; field reference in
 # src/headneck_lab/headneck_lab/stack.py). Units: s. Placeholders in parameter values:
-# ${duration} ${profile} ${source} ${mode} ${bag_dir} ${subscribers:/topic}.
+# ${duration} ${profile} ${source} ${mode} ${bag_dir} ${record} ${subscribers:/topic}.
 stack:
   mode: realtime                 # realtime | lockstep (architecture.md "Modes")
   duration: null                 # s; null = the perturbation profile's length
@@ -36,6 +36,10 @@ stack:
       params_file: plant.yaml
       parameters:
         end_time: ${duration}    # the plant exits 0 at the end of the trial
+        # start (tick 0 / start gate) only once DDS has matched the MPC and the recorder on
+        # the joint state and odom, and the recorder on every recorded per-tick topic
+        wait_for_subscribers: '${subscribers:/headneck/joint_states}'
+        wait_for_recorder: ${record}
       modes:
         realtime: {mode: realtime}
         lockstep: {mode: lockstep}
@@ -59,4 +63,6 @@ stack:
     - {topic: /headneck/joint_states, publisher: plant, subscribers: [mpc, recorder]}
     - {topic: /trunk/odom, publisher: plant, subscribers: [mpc, recorder]}
     - {topic: /headneck/torque_cmd, publisher: mpc, subscribers: [plant, recorder]}
+    - {topic: /headneck/head_pose, publisher: plant, subscribers: [recorder]}
+    - {topic: /headneck/head_twist, publisher: plant, subscribers: [recorder]}
     - {topic: /clock, publisher: plant, subscribers: [player, mpc, recorder], modes: [lockstep]}

@@ -8,7 +8,10 @@ per mode and the wiring to check. The launcher
    k:=v`` in its own process group (children get SIGTERM if the launcher dies),
 3. waits until every wire is matched: the publisher node and each subscriber node on the topic
    with compatible QoS (graph query; deadline ``startup_timeout``; the error names the topic
-   and the missing node),
+   and the missing node), then, when recording, until the recorder reports that its
+   subscriptions have matched the publishers of every wired topic it records (the latched
+   /headneck/recorder_ready; DDS matching lags the graph by up to seconds; the plant's start
+   waits for the same message with ``wait_for_recorder: ${record}``),
 4. runs for the trial duration (``--duration``, else the stack's, else the profile's length)
    with a one-line progress bar (lockstep: sim time from /clock; realtime: wall time),
 5. stops everything (SIGINT to each process group, then SIGTERM, then SIGKILL; the recorder
@@ -18,8 +21,9 @@ per mode and the wiring to check. The launcher
    died or failed.
 
 Parameter values in the stack may use placeholders: ``${duration}`` (s, a number),
-``${profile}``, ``${source}``, ``${mode}``, ``${bag_dir}``, ``${subscribers:/topic}`` (the
-number of wired subscriber nodes of /topic that run in this trial, an integer).
+``${profile}``, ``${source}``, ``${mode}``, ``${bag_dir}``, ``${record}`` (true when the
+recorder runs), ``${subscribers:/topic}`` (the number of wired subscriber nodes of /topic that
+run in this trial, an integer).
 """
 
 import argparse
@@ -51,6 +55,9 @@ END_GRACE = 5.0
 """s, our choice: after the trial time the plant has this long to exit by itself (end_time)."""
 STALL_TIMEOUT = 30.0
 """s, our choice: lockstep trial aborted if sim time does not advance for this long."""
+RECORDER_READY_TOPIC = '/headneck/recorder_ready'
+"""The recorder's latched ready message (passed to it as ``ready_topic``; the plant's
+``recorder_ready_topic`` default)."""
 PR_SET_PDEATHSIG = 1
 """prctl option (linux/prctl.h): signal to the child when its parent dies."""
 
@@ -149,11 +156,7 @@ def make_plan(stack: Stack, mode: Optional[str] = None, duration: Optional[float
     plan.wires = [w for w in stack.wires_for(mode) if w.publisher in present]
     for w in plan.wires:
         w.subscribers = [s for s in w.subscribers if s in present]
-    context = {'duration': plan.duration, 'profile': spec, 'source': source, 'mode': mode,
-               'bag_dir': str(plan.bag_dir or '')}
-    # ${subscribers:/topic}: how many wired subscriber nodes run (e.g. the player's
-    # wait_for_subscribers is one less without the recorder)
-    context.update({f'subscribers:{w.topic}': len(w.subscribers) for w in plan.wires})
+    context = plan_context(plan)
     for key, ns in stack.nodes.items():
         if key == RECORDER:
             if not record:
@@ -161,12 +164,36 @@ def make_plan(stack: Stack, mode: Optional[str] = None, duration: Optional[float
             extra: Dict[str, Any] = {'output': str(plan.bag_dir)}
             if stack.record_topics:
                 extra['topics'] = list(stack.record_topics)
+            ready = ready_topics(plan)
+            if ready:
+                extra['ready_topics'] = ready
+                extra['ready_topic'] = RECORDER_READY_TOPIC
             extra.update({k: substitute(v, context) for k, v in
                           stack.record_parameters.items()})
             plan.commands[key] = node_command(ns, mode, context, extra)
         else:
             plan.commands[key] = node_command(ns, mode, context)
     return plan
+
+
+def plan_context(plan: Plan) -> Dict[str, Any]:
+    """The placeholder values of a plan (see the module docstring)."""
+    context: Dict[str, Any] = {
+        'duration': plan.duration, 'profile': plan.profile, 'source': plan.source,
+        'mode': plan.mode, 'bag_dir': str(plan.bag_dir or ''),
+        'record': plan.bag_dir is not None}
+    # ${subscribers:/topic}: how many wired subscriber nodes run (e.g. the player's
+    # wait_for_subscribers is one less without the recorder)
+    context.update({f'subscribers:{w.topic}': len(w.subscribers) for w in plan.wires})
+    return context
+
+
+def ready_topics(plan: Plan) -> List[str]:
+    """Recorded topics the recorder must have matched before the trial starts: the wired
+    topics with the recorder among their subscribers (mode-specific: /clock in lockstep)."""
+    recorded = plan.stack.record_topics
+    return [w.topic for w in plan.wires if RECORDER in w.subscribers
+            and (not recorded or w.topic in recorded)]
 
 
 def check_perturbation(source: str, spec: str) -> float:
@@ -308,6 +335,8 @@ class Trial:
         self.diag: Dict[str, Dict[str, float]] = {}
         self.failures: List[str] = []
         self.shm: Dict[str, List[str]] = {}
+        self.recorder_ready_at: Optional[float] = None
+        """monotonic time of the recorder's ready message (None before)."""
 
     def _request_stop(self, signum, _frame) -> None:
         self.stop_requested = signal.Signals(signum).name
@@ -340,8 +369,12 @@ class Trial:
             else:
                 t_run = time.monotonic()
                 self.shm = {k: shm_mapped(p.popen.pid) for k, p in self.procs.items()}
+                rec = ('' if self.recorder_ready_at is None else
+                       f', recorder matched on {len(ready_topics(self.plan))} topics after '
+                       f'{self.recorder_ready_at - t_start:.1f} s')
                 print(f'[trial] all {len(self.plan.wires)} topics matched after '
-                      f'{t_run - t_start:.1f} s; running {self.plan.duration:g} s', flush=True)
+                      f'{t_run - t_start:.1f} s{rec}; running {self.plan.duration:g} s',
+                      flush=True)
                 code = self._run_trial(node, t_run)
         finally:
             t_end = time.monotonic()
@@ -357,8 +390,9 @@ class Trial:
     def _make_node(self):
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.node import Node
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Header
         node = Node(f'_launch_trial_{os.getpid()}', enable_rosout=False,
                     start_parameter_services=False)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -370,9 +404,17 @@ class Trial:
             for st in msg.status:
                 self.diag[st.name] = diagnostic_numbers({kv.key: kv.value for kv in st.values})
 
+        def on_ready(_msg) -> None:
+            if self.recorder_ready_at is None:
+                self.recorder_ready_at = time.monotonic()
+
         if self.plan.mode == 'lockstep':
             node.create_subscription(Clock, '/clock', on_clock, reliable)
         node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, reliable)
+        if RECORDER in self.procs or RECORDER in self.plan.commands:
+            latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            node.create_subscription(Header, RECORDER_READY_TOPIC, on_ready, latched)
         return node
 
     def _dead(self) -> List[Proc]:
@@ -421,6 +463,8 @@ class Trial:
                 self.failures.append(f'{self.stop_requested} during start-up')
                 return False
             problems = [m for m in (self._wire_problem(node, w) for w in self.plan.wires) if m]
+            if not problems and RECORDER in self.procs and self.recorder_ready_at is None:
+                problems = [self._recorder_problem()]
             if not problems:
                 return True
             problem = problems[0]
@@ -430,6 +474,15 @@ class Trial:
                 for m in problems[1:]:
                     self.failures.append(f'  also: {m}')
                 return False
+
+    def _recorder_problem(self) -> str:
+        """Why the recorder is not ready: its topics without a matched publisher (from its
+        last /diagnostics, if any yet)."""
+        numbers = self.diag.get('recorder', {})
+        topics = ready_topics(self.plan)
+        missing = [t for t in topics if numbers.get(f'{t} matched_publishers', 0.0) < 1]
+        return (f'recorder: no {RECORDER_READY_TOPIC} yet; subscriptions without a matched '
+                f'publisher: {", ".join(missing) if missing else "(none reported yet)"}')
 
     def _sim_time(self, t_run: float) -> float:
         if self.plan.mode == 'lockstep':
@@ -609,13 +662,14 @@ def trial_commands(stack_path: os.PathLike, mode: Optional[str] = None,
     stack = load_stack(stack_path)
     length = check_perturbation('synth', stack.profile)
     plan = make_plan(stack, mode, duration, None, None, None, None, length)
-    context = {'duration': plan.duration, 'profile': plan.profile, 'source': plan.source,
-               'mode': plan.mode, 'bag_dir': str(plan.bag_dir or '')}
+    context = plan_context(plan)
     params = {k: node_parameters(ns, plan.mode, context) for k, ns in stack.nodes.items()}
     if RECORDER in params and plan.bag_dir is not None:
         params[RECORDER]['output'] = str(plan.bag_dir)
         if stack.record_topics:
             params[RECORDER]['topics'] = list(stack.record_topics)
+        if ready_topics(plan):
+            params[RECORDER]['ready_topics'] = ready_topics(plan)
         params[RECORDER].update(stack.record_parameters)
     return plan, params
 

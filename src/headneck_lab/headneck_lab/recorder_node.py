@@ -3,8 +3,17 @@
 Wiring only; the bag format lives in :mod:`headneck_lab.bag`. Subscription callbacks store the
 received bytes with their receive time; a timer writes them to the bag, another flushes the open
 chunk every ``flush_period`` s (what survives a SIGKILL), a third publishes /diagnostics
-(messages, bytes and drops per topic). On SIGINT/SIGTERM the queue is drained and the bag closed
-(summary, metadata.yaml) and a one-line summary per topic is printed.
+(messages, bytes, drops and matched publishers per topic). On SIGINT/SIGTERM the queue is
+drained and the bag closed (summary, metadata.yaml) and a one-line summary per topic is printed.
+
+Matching: Fast DDS matches a writer to a reader seconds after both appear in the ROS graph on a
+loaded machine, and a volatile reader gets nothing published before. Each subscription counts
+its matched publishers (``SubscriptionEventCallbacks(matched=...)`` events, and
+``Subscription.get_publisher_count()`` polled by the discovery timer); once every topic of
+``ready_topics`` has at least one matched publisher, the node publishes a latched
+std_msgs/Header on ``ready_topic`` (stamp = the node clock then, frame_id ``recorder``), once.
+The plant's start (``wait_for_recorder``) and the launcher wait for it, so tick 0 of every
+per-tick topic is in the bag.
 
 log_time = receive time on the node clock (sim time when use_sim_time is true, as
 ``ros2 bag record --use-sim-time``), publish_time = the message's leading stamp (header.stamp or
@@ -18,12 +27,15 @@ from typing import Callable, Deque, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
+
+from std_msgs.msg import Header
 
 from headneck_lab import bag
 
@@ -55,6 +67,14 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              durability=DurabilityPolicy.VOLATILE)
 """1 Hz status, as the other nodes publish it (docs/interfaces.md QoS)."""
 
+READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Recorder ready (one message): latched like /headneck/plant_start, so a plant or launcher
+that matches later still gets it."""
+
+DEFAULT_READY_TOPIC = '/headneck/recorder_ready'
+
 
 @dataclass
 class TopicState:
@@ -71,6 +91,8 @@ class TopicState:
     seq_gaps: int = 0
     last_seq: Optional[int] = None
     publishers: int = 0
+    matched: int = 0
+    first_matched_ns: Optional[int] = None
     subscription: Optional[object] = None
     offered: List[dict] = field(default_factory=list)
 
@@ -109,12 +131,23 @@ class RecorderNode(Node):
             given = types[i] or KNOWN_TYPES.get(name, '')
             if given:
                 self._subscribe(self.topics[name], bag.full_type(given))
+        self.ready_topics: List[str] = p['ready_topics']
+        for name in self.ready_topics:
+            if name not in self.topics:
+                raise ValueError(f'parameter ready_topics: {name!r} is not one of the recorded '
+                                 f'topics {topics}')
+        self.ready_ns: Optional[int] = None
+        self._start_ns = Clock(clock_type=ClockType.STEADY_TIME).now().nanoseconds
         self.queue: Deque[Tuple[TopicState, int, bytes]] = deque()
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
-        self.create_timer(p['write_period'], self._write_pending)
-        self.create_timer(p['flush_period'], self._flush)
-        self.create_timer(p['diagnostics_period'], self._diagnostics)
-        self.create_timer(p['discovery_period'], self._discover)
+        self.pub_ready = self.create_publisher(Header, p['ready_topic'], READY_QOS)
+        # housekeeping on the steady clock: with use_sim_time the node clock stands still
+        # until the first /clock, which the plant publishes only once we are matched
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(p['write_period'], self._write_pending, clock=steady)
+        self.create_timer(p['flush_period'], self._flush, clock=steady)
+        self.create_timer(p['diagnostics_period'], self._diagnostics, clock=steady)
+        self.create_timer(p['discovery_period'], self._discover, clock=steady)
         self.get_logger().info(f'recording {len(topics)} topics to {self.output}')
 
     def _params(self) -> dict:
@@ -148,7 +181,14 @@ class RecorderNode(Node):
             'diagnostics_period': (1.0, desc('period of /diagnostics (s), 1 Hz as the '
                                              'contract says', D, 0.1, 60.0)),
             'discovery_period': (0.2, desc('period of the graph query for topics of unknown '
-                                           'type (s); our choice', D, 0.01, 10.0)),
+                                           'type and of the matched-publisher check (s); our '
+                                           'choice', D, 0.01, 10.0)),
+            'ready_topics': ([''], desc(
+                'recorded topics that must each have a matched publisher before ready_topic '
+                'is published ([""] = none: ready at once)', SA)),
+            'ready_topic': (DEFAULT_READY_TOPIC, desc(
+                'latched std_msgs/Header published once every ready_topics topic is matched',
+                S)),
         }
         out = {}
         for name, (default, d) in spec.items():
@@ -156,6 +196,7 @@ class RecorderNode(Node):
             out[name] = self.get_parameter(name).value
         if out['types'] == ['']:
             out['types'] = []
+        out['ready_topics'] = [t for t in out['ready_topics'] if t]
         if out['compression'] not in ('none', 'lz4'):
             raise ValueError(f'parameter compression: {out["compression"]!r} (none | lz4)')
         return out
@@ -166,7 +207,8 @@ class RecorderNode(Node):
         st.stamped = bag.has_leading_stamp(type_name)
         qos = QoSProfile(history=RECORD_QOS.history, depth=self.depth,
                          reliability=RECORD_QOS.reliability, durability=RECORD_QOS.durability)
-        events = SubscriptionEventCallbacks(message_lost=self._lost_cb(st))
+        events = SubscriptionEventCallbacks(message_lost=self._lost_cb(st),
+                                            matched=self._matched_cb(st))
         st.subscription = self.create_subscription(
             bag.message_class(type_name), st.name, self._message_cb(st), qos, raw=True,
             event_callbacks=events)
@@ -194,7 +236,36 @@ class RecorderNode(Node):
             st.lost_events += int(getattr(status, 'total_count_change', 1))
         return callback
 
+    def _matched_cb(self, st: TopicState) -> Callable[[object], None]:
+        clock = Clock(clock_type=ClockType.STEADY_TIME)
+
+        def callback(status) -> None:
+            # store only; the discovery timer decides readiness
+            st.matched = int(status.current_count)
+            if st.matched > 0 and st.first_matched_ns is None:
+                st.first_matched_ns = clock.now().nanoseconds
+        return callback
+
+    def _check_ready(self) -> None:
+        """Refresh the matched-publisher counts; publish ready_topic once all are matched."""
+        now = Clock(clock_type=ClockType.STEADY_TIME).now().nanoseconds
+        for st in self.topics.values():
+            if st.subscription is not None:
+                st.matched = st.subscription.get_publisher_count()
+                if st.matched > 0 and st.first_matched_ns is None:
+                    st.first_matched_ns = now
+        if self.ready_ns is not None:
+            return
+        if all(self.topics[t].matched > 0 for t in self.ready_topics):
+            self.ready_ns = now
+            self.pub_ready.publish(Header(stamp=self.get_clock().now().to_msg(),
+                                          frame_id='recorder'))
+            self.get_logger().info(
+                f'ready: {len(self.ready_topics)} topic(s) matched after '
+                f'{(now - self._start_ns) / 1e9:.2f} s')
+
     def _discover(self) -> None:
+        self._check_ready()
         for st in self.topics.values():
             infos = self.get_publishers_info_by_topic(st.name)
             st.publishers = len(infos)
@@ -237,8 +308,10 @@ class RecorderNode(Node):
         for s in self.topics.values():
             values += [KeyValue(key=f'{s.name} messages', value=str(s.written)),
                        KeyValue(key=f'{s.name} bytes', value=str(s.bytes)),
-                       KeyValue(key=f'{s.name} drops', value=str(s.lost_events + s.seq_gaps))]
+                       KeyValue(key=f'{s.name} drops', value=str(s.lost_events + s.seq_gaps)),
+                       KeyValue(key=f'{s.name} matched_publishers', value=str(s.matched))]
         values.append(KeyValue(key='queued', value=str(len(self.queue))))
+        values.append(KeyValue(key='ready', value=str(self.ready_ns is not None).lower()))
         st.values = values
         msg.status = [st]
         self.pub_diag.publish(msg)

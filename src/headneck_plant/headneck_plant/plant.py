@@ -131,9 +131,12 @@ class PlantSettings:
             stale; our choice 0.05 (10 ticks, the data QoS depth).
         backend: 'casadi' or 'compiled' (see BACKENDS).
         t0_ns: stamp of tick 0, ns (lockstep 0; real time the wall clock at start).
-        command_max_age: s, real time only: a command up to this much older than t_k is
-            accepted as the latest command (0 = strict: only u_k). Our choice in plant.yaml:
-            0.05 (10 ticks, as perturbation_max_age).
+        command_max_age: s, real time only: a late command up to this much older than t_k
+            is accepted as the held command (applied from the next tick on; the tick it
+            missed is a deadline miss); older ones are ``stale``. 0 = strict: only u_k.
+            Our choice: 0.010 s = 2 ticks (the newest command that arrived answers x_{k-1}
+            or x_{k-2}, fresher than the last on-time one; measured on a loaded 2-core
+            machine: with 0 every late answer is dropped and the head falls within ~1 s).
         perturbation_lookahead: lockstep only: perturbations stamped up to this many ticks
             after t_k are kept for their tick instead of being rejected as ``future``
             (0 = strict; the node's default 10 = the data QoS depth, our choice).
@@ -149,7 +152,7 @@ class PlantSettings:
     backend: str = 'casadi'
     t0_ns: int = 0
     perturbation_lookahead: int = 0
-    command_max_age: float = 0.0
+    command_max_age: float = 0.010
 
     def __post_init__(self) -> None:
         for name in ('max_torque', 'max_linear_accel', 'max_angular_accel',

@@ -175,14 +175,20 @@ class PlantNode(Node):
         self.pub_clock = (self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
                           if self.lockstep else None)
         self.pub_start = self.create_publisher(Header, self.plant_start_topic, START_QOS)
-        self.create_subscription(JointState, self.torque_cmd_topic, self._on_command, DATA_QOS)
-        self.create_subscription(AccelStamped, self.perturbation_topic, self._on_perturbation,
-                                 DATA_QOS)
+        self.sub_cmd = self.create_subscription(JointState, self.torque_cmd_topic,
+                                                self._on_command, DATA_QOS)
+        self.sub_accel = self.create_subscription(AccelStamped, self.perturbation_topic,
+                                                  self._on_perturbation, DATA_QOS)
+        self.recorder_ready = not self.wait_for_recorder
+        if self.wait_for_recorder:
+            self.create_subscription(Header, self.recorder_ready_topic, self._on_recorder_ready,
+                                     START_QOS)
         self.started = False
         self.state = 'waiting' if self.lockstep or self.gate is not None else 'running'
         self._last_progress_ns = 0
         self._resends = 0
         self._start_answers = 0
+        self._start_not_ready = 0
         self._start_ns = self.steady.now().nanoseconds
         self._last_diag_misses = 0
         self._last_diag_rejections = 0
@@ -245,15 +251,25 @@ class PlantNode(Node):
         self.lockstep_resend_period = p('lockstep_resend_period', 1.0, _descriptor(
             's (steady clock), lockstep: publish the current tick again after this long '
             'without progress', d, fmin=0.01, fmax=60.0)).value
-        self.command_max_age = p('command_max_age', 0.0, _descriptor(
+        self.command_max_age = p('command_max_age', 0.010, _descriptor(
             's, realtime: a late command up to this much older than t_k is still held as the '
             'latest command (applied from the next tick; the missed tick counts as a deadline '
-            'miss); 0 = only u_k (default: late commands made the loop unstable)', d, fmin=0.0,
+            'miss); 0 = only u_k (our choice 0.010 = 2 ticks)', d, fmin=0.0,
             fmax=10.0)).value
         self.start_gate = p('start_gate', True, _descriptor(
             'realtime: hold x_0 (re-published each period) until the first command answers '
             'it, then start the clock (false: integrate from the first tick, zero torque '
             'until a command arrives)', b)).value
+        self.wait_for_subscribers = p('wait_for_subscribers', 1, _descriptor(
+            'start (lockstep tick 0, real-time start gate) only once the joint state and odom '
+            'publishers each have this many matched subscriptions (DDS matching, not the '
+            'graph; stack.yaml: the MPC and the recorder)', i, imin=0, imax=100)).value
+        self.wait_for_recorder = p('wait_for_recorder', False, _descriptor(
+            'start only after the recorder has matched every recorded per-tick topic (its '
+            'latched recorder_ready_topic), so tick 0 is in the bag', b)).value
+        self.recorder_ready_topic = p('recorder_ready_topic', '/headneck/recorder_ready',
+                                      _descriptor('latched std_msgs/Header the recorder '
+                                                  'publishes once matched', s)).value
         self.perturbation_lookahead = p('perturbation_lookahead', 10, _descriptor(
             'lockstep: perturbations stamped up to this many ticks after t_k are kept for '
             'their tick (the player sends d_{k+1} early; our choice 10 = the data QoS depth)',
@@ -304,7 +320,11 @@ class PlantNode(Node):
             self._rejected(COMMAND, self.torque_cmd_topic, 'malformed', f'name/effort: {exc}')
             return
         if self.gate is not None and self.state == 'waiting':
-            # start gate: any valid command answering one of the published x_0 copies
+            # start gate: any valid command answering one of the published x_0 copies, once
+            # every endpoint of the first tick is matched (earlier answers are not counted)
+            if not self._start_ready():
+                self._start_not_ready += 1
+                return
             reason, arr = self.loop.check_command(tau)
             reason = reason or self.gate.offer(stamp, arr)
             if reason is not None:
@@ -324,6 +344,23 @@ class PlantNode(Node):
                            f'{tau.tolist()}')
         elif self._guard is not None:
             self._guard.trigger()
+
+    def _on_recorder_ready(self, msg: Header) -> None:
+        if not self.recorder_ready:
+            self.recorder_ready = True
+            self.get_logger().info(f'{self.recorder_ready_topic}: the recorder is matched')
+
+    def _start_ready(self) -> bool:
+        """Everything the first tick needs is matched (DDS endpoint matching, both sides):
+        the command (and perturbation) publishers matched by our subscriptions, our joint
+        state and odom matched by ``wait_for_subscribers`` subscriptions, and the recorder
+        (``wait_for_recorder``)."""
+        need = max(1, self.wait_for_subscribers) if self.lockstep else self.wait_for_subscribers
+        return (self.recorder_ready
+                and self.sub_cmd.get_publisher_count() >= 1
+                and (not self.require_perturbation or self.sub_accel.get_publisher_count() >= 1)
+                and self.pub_joint.get_subscription_count() >= need
+                and self.pub_odom.get_subscription_count() >= need)
 
     def _on_perturbation(self, msg: AccelStamped) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
@@ -387,10 +424,7 @@ class PlantNode(Node):
             return
         now = self.steady.now().nanoseconds
         if not self.started:
-            if (self.count_publishers(self.torque_cmd_topic) >= 1
-                    and (not self.require_perturbation
-                         or self.count_publishers(self.perturbation_topic) >= 1)
-                    and self.pub_joint.get_subscription_count() >= 1):
+            if self._start_ready():
                 self.started = True
                 self.state = 'running'
                 self.pub_start.publish(Header(stamp=ns_to_stamp(self.loop.stamp_ns()),
@@ -523,6 +557,8 @@ class PlantNode(Node):
             'perturbation_misses': self.loop.perturbation_misses,
             'lockstep_resends': self._resends,
             'start_gate_late_answers': self._start_answers,
+            'start_gate_unmatched_answers': self._start_not_ready,
+            'recorder_ready': int(self.recorder_ready),
             'rejected_total': rejected,
         }
         topics = {COMMAND: self.torque_cmd_topic, PERTURBATION: self.perturbation_topic}

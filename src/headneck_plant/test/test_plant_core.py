@@ -229,6 +229,35 @@ def test_realtime_deadline_misses_hold_the_last_command(body, dyn):
     assert loop.perturbation_misses == 0
 
 
+def test_realtime_late_command_is_held_within_command_max_age(body, dyn):
+    # command_max_age 2 ticks (the default): at tick k, answers to x_{k-1} and x_{k-2} that
+    # arrive late are held (the newest command that arrived), older ones are stale; every
+    # advance without u_k counts a deadline miss
+    assert PlantSettings().command_max_age == pytest.approx(2 * DT_NS / 1e9)
+    loop = realtime(body, dyn, require_perturbation=False)
+    for _ in range(3):
+        loop.advance()                                    # no command yet: 3 misses
+    tau = np.array([0.4, 0.0, 0.0, 0.2, 0.0, 0.0])
+    assert loop.offer_command(loop.stamp_ns(0), tau) == 'stale'      # 3 ticks old
+    assert loop.offer_command(loop.stamp_ns(1), tau) is None         # 2 ticks old: held
+    assert loop.offer_command(loop.stamp_ns(2), 2 * tau) is None     # 1 tick old: newer
+    assert loop.offer_command(loop.stamp_ns(1), tau) == 'out_of_order'
+    x_before = loop.x
+    loop.advance()                                        # no u_3: u_2 applied, a miss
+    assert loop.deadline_misses == 4
+    np.testing.assert_array_equal(loop.applied_torque, 2 * tau)
+    ref = PlantIntegrator(dyn, IntegratorSettings()).step(x_before, 2 * tau, np.zeros(6))
+    np.testing.assert_array_equal(loop.x, ref)
+    assert loop.offer_command(loop.stamp_ns(), -tau) is None         # u_4 on time
+    loop.advance()
+    assert loop.deadline_misses == 4
+    np.testing.assert_array_equal(loop.applied_torque, -tau)
+    strict = realtime(body, dyn, require_perturbation=False, command_max_age=0.0)
+    strict.advance()
+    assert strict.offer_command(strict.stamp_ns(0), tau) == 'stale'
+    assert strict.rejections[COMMAND]['stale'] == 1
+
+
 def test_realtime_perturbation_misses_when_required(body, dyn):
     loop = realtime(body, dyn, perturbation_max_age=0.01)     # 2 ticks
     loop.advance()                                            # none yet
