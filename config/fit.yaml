@@ -1,10 +1,12 @@
 # MPC weight fit (headneck_lab.fitting; `fit --trials ... --out weights.yaml`).
-# The fitted weights are the paper's six (references.md, "Fitted weights"); the search box is
+# The fitted weights are five of the paper's six (references.md, "Fitted weights"): scaling all
+# weights together leaves the MPC unchanged, so q_upper_pitch stays at the paper's 9.5e4 (ours;
+# headneck_lab.fitting docstring) and the others are fitted relative to it. The search box is
 # log10(start) +- span_decades (ours). Budgets are ours: the full four-bandwidth fit on the
 # linearized fast path stays well inside 10 minutes on 2 cores.
 fit:
-  parameters: [q_lower_pitch, q_upper_pitch, qd_lower_pitch, qd_upper_pitch,
-               tau_lower_pitch, tau_upper_pitch]
+  parameters: [q_lower_pitch, qd_lower_pitch, qd_upper_pitch, tau_lower_pitch,
+               tau_upper_pitch]
   span_decades: 1.5
   popsize: 12          # scipy differential_evolution: 12 x 6 = 72 individuals
   maxiter: 80          # generations
@@ -16,3 +18,4 @@ fit:
   workers: 2
   confirm: true
   controller: rti      # nonlinear confirmation with headneck_mpc RtiController
+  torque_reference: gravity   # as mpc.yaml torque_reference (the linear path must match)

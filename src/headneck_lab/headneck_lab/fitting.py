@@ -11,6 +11,13 @@ of the unconstrained linear MPC, simulated from rest over each whole trial by
 ``scipy.signal.lfilter`` (milliseconds instead of a nonlinear run). The final weights are
 then confirmed by full nonlinear simulations (plant + RTI MPC) and both VAF sets reported.
 
+Scale: multiplying every LSQ weight by the same factor multiplies the MPC cost and leaves its
+minimiser, i.e. the controller, unchanged (bounds inactive: exactly). Fitting all six pitch
+weights would leave that flat direction in the search, so one weight is fixed: the upper
+pitch angle weight ``q_upper_pitch`` at the paper value 9.5e4 (our choice: the paper's
+largest weight; :data:`FIXED_WEIGHT`), and the other five are fitted relative to it.
+:func:`scale_invariant` compares weight sets up to that common factor.
+
 Objectives (per trial, averaged over the trials fitted jointly):
 - GA: mean over the four head signals of RMSE / std(experiment) in the steady window.
 - minimax: normalised magnitude RMSE and phase RMSE (rad) of the periodic FRFs (metrics).
@@ -51,13 +58,30 @@ class FitConfigError(ValueError):
     """A fit settings file has a bad field; the message names it."""
 
 
+FIXED_WEIGHT = 'q_upper_pitch'
+"""The weight held at its base (paper) value to remove the common-scale flat direction."""
+
+DEFAULT_PARAMETERS: Tuple[str, ...] = tuple(p for p in PAPER_WEIGHTS if p != FIXED_WEIGHT)
+"""The fitted weights: the paper's six pitch weights except :data:`FIXED_WEIGHT`."""
+
+
+def scale_invariant(weights: Dict[str, float], reference: str = FIXED_WEIGHT
+                    ) -> Dict[str, float]:
+    """``weights`` divided by ``weights[reference]`` times its paper value: the member of the
+    (controller-equivalent) family ``c * weights`` with ``reference`` at the paper value."""
+    c = PAPER_WEIGHTS[reference] / float(weights[reference])
+    return {k: c * float(v) for k, v in weights.items()}
+
+
 @dataclass(frozen=True)
 class FitSettings:
     """Settings of a fit (config/fit.yaml, section ``fit``).
 
     Attributes:
         parameters: names of the fitted weights (:func:`linearized.weight_names`; a stage
-            state weight also sets its terminal weight). Default: the paper's six.
+            state weight also sets its terminal weight). Default: the paper's six pitch
+            weights but ``q_upper_pitch`` (fixed: module docstring, scale). All six together
+            are rejected (the flat direction).
         span_decades: search box = start weight x 10^(+-span) (log10 scale; ours).
         popsize: GA population multiplier (scipy: popsize x number of parameters).
         maxiter: GA generations.
@@ -69,9 +93,11 @@ class FitSettings:
         workers: processes of the default executor.
         confirm: run nonlinear confirmations of the final weights.
         controller: nonlinear confirmation controller, 'rti' or 'linear' (nonlinear plant).
+        torque_reference: the MPC's LSQ torque reference, 'gravity' or 'zero' (must match
+            the MPC's ``torque_reference``, config/mpc.yaml).
     """
 
-    parameters: Tuple[str, ...] = tuple(PAPER_WEIGHTS)
+    parameters: Tuple[str, ...] = DEFAULT_PARAMETERS
     span_decades: float = 1.5
     popsize: int = 8
     maxiter: int = 40
@@ -83,12 +109,21 @@ class FitSettings:
     workers: int = 2
     confirm: bool = True
     controller: str = 'rti'
+    torque_reference: str = 'gravity'
 
     def __post_init__(self) -> None:
         names = MpcWeights.from_dict({}).as_dict()
         for p in self.parameters:
             if p not in names:
                 raise FitConfigError(f'fit.parameters: unknown weight {p!r}')
+        if set(PAPER_WEIGHTS) <= set(self.parameters):
+            raise FitConfigError(
+                f'fit.parameters: all six pitch weights {sorted(PAPER_WEIGHTS)} are fitted; '
+                'scaling them together leaves the controller unchanged (a flat direction): '
+                f'fix one, e.g. leave out {FIXED_WEIGHT!r}')
+        if self.torque_reference not in ('gravity', 'zero'):
+            raise FitConfigError(f"fit.torque_reference: 'gravity' or 'zero', got "
+                                 f'{self.torque_reference!r}')
         for name in ('span_decades', 'tol', 'fd_step'):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
@@ -127,8 +162,10 @@ class FastObjective:
     """
 
     def __init__(self, model: LinearModel, base: MpcWeights, horizon: int,
-                 parameters: Sequence[str], trials: Sequence[Trial], skip_periods: int) -> None:
+                 parameters: Sequence[str], trials: Sequence[Trial], skip_periods: int,
+                 torque_reference: str = 'gravity') -> None:
         self.model = model
+        self.torque_reference = torque_reference
         self.base = base
         self.horizon = horizon
         self.parameters = tuple(parameters)
@@ -144,7 +181,7 @@ class FastObjective:
 
     def responses(self, theta: np.ndarray) -> Optional[List[Trial]]:
         """Model head signals for every trial, or None if the loop is unstable."""
-        cl = closed_loop(self.model, self.weights(theta), self.horizon)
+        cl = closed_loop(self.model, self.weights(theta), self.horizon, self.torque_reference)
         idx = cl.reachable([0])
         if np.max(np.abs(np.linalg.eigvals(cl.a[np.ix_(idx, idx)]))) >= 1.0:
             return None
@@ -261,7 +298,7 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
         from headneck_plant.model import default_body_path, load_body
         model = LinearModel(Dynamics(load_body(default_body_path())))
     obj = FastObjective(model, base, horizon, settings.parameters, trials,
-                        settings.skip_periods)
+                        settings.skip_periods, settings.torque_reference)
     start = np.log10([base.as_dict()[p] for p in settings.parameters])
     bounds = [(s - settings.span_decades, s + settings.span_decades) for s in start]
     state: Dict[str, Any] = {'stage': 'ga', 'generation': 0}

@@ -4,7 +4,8 @@ Used by tests, the fitting benchmark and as stand-in data (the paper's data set 
 public, references.md). The multisine has the profile interface of perturbation_player
 (``samples(dt)``, ``excited_frequencies``, ``period``, ``duration``); its design is ours:
 lines on the 1/period grid spread log-uniformly over [f_min, f_max], Schroeder phases (low
-crest factor), flat acceleration amplitude spectrum scaled to ``rms``.
+crest factor) or seeded random phases (another realisation of the same band, for held-out
+trials), flat acceleration amplitude spectrum scaled to ``rms``.
 """
 
 from dataclasses import dataclass
@@ -28,6 +29,8 @@ class Multisine:
         lines: number of excited lines (at most the grid points in the band).
         rms: RMS acceleration, m/s^2.
         name: label.
+        phase_seed: None = Schroeder phases; an integer = uniform random phases from
+            ``numpy.random.default_rng(phase_seed)`` (a different signal, same lines).
     """
 
     f_max: float
@@ -37,6 +40,7 @@ class Multisine:
     lines: int = 16
     rms: float = 0.5
     name: str = ''
+    phase_seed: Optional[int] = None
 
     @property
     def excited_frequencies(self) -> np.ndarray:
@@ -57,10 +61,13 @@ class Multisine:
         t = np.arange(n) * dt
         f = self.excited_frequencies
         m = f.size
-        phase = -np.pi * np.arange(m) * (np.arange(m) + 1) / m  # Schroeder phases
+        if self.phase_seed is None:
+            phase = -np.pi * np.arange(m) * (np.arange(m) + 1) / m  # Schroeder phases
+        else:
+            phase = np.random.default_rng(self.phase_seed).uniform(0.0, 2 * np.pi, m)
         a = np.sin(2 * np.pi * f[None, :] * t[:, None] + phase[None, :]).sum(axis=1)
         out = np.zeros((n, 6))
-        out[:, 0] = a * self.rms / np.sqrt(m / 2.0)
+        out[:, 0] = a * self.rms / np.sqrt(m / 2.0)   # steady RMS of m unit sines
         return out
 
 

@@ -1,16 +1,21 @@
-"""Done-when check (CI-sized): recover synthetic weights from noisy simulated trials.
+"""Done-when check (CI-sized): fit synthetic weights from noisy simulated trials.
 
-The synthetic 'experiment': the nonlinear plant closed by the linear MPC (clipped to +-20 N m)
-with weights different from the defaults, 20 dB measurement noise, the four bandwidths. The
-fit (reduced GA + minimax on the linear fast path) is validated on another realisation
-(other noise seed) with nonlinear simulations of the fitted weights.
+The synthetic 'experiment': the nonlinear plant closed by the linear MPC (gravity torque
+reference, clipped to +-20 N m) with weights different from the defaults, 20 dB measurement
+noise, the four bandwidths. The fit (reduced GA + minimax on the linear fast path, five
+weights, q_upper_pitch fixed) is validated on held-out trials that were not fitted: other
+multisine realisations (random phases), another amplitude and other noise, simulated
+nonlinearly with the fitted weights.
 """
 
 import numpy as np
 import pytest
 
-from headneck_lab.fitting import confirm_nonlinear, fit, FitSettings, load_fit_settings
-from headneck_lab.linearized import LinearModel, LinearMpcController, LinearMpcSpec, MpcWeights
+from headneck_lab.fitting import (
+    confirm_nonlinear, DEFAULT_PARAMETERS, fit, FitConfigError, FitSettings, FIXED_WEIGHT,
+    load_fit_settings, scale_invariant)
+from headneck_lab.linearized import (
+    closed_loop, LinearModel, LinearMpcController, LinearMpcSpec, MpcWeights, PAPER_WEIGHTS)
 from headneck_lab.mpc_adapter import load_weights_yaml, write_weights_yaml
 from headneck_lab.simulator import simulate
 from headneck_lab.synthetic import Multisine, PAPER_BANDS, synthetic_trial
@@ -20,6 +25,10 @@ from headneck_plant.model import default_body_path, load_body
 TRUTH = {'q_lower_pitch': 2e4, 'q_upper_pitch': 3e4, 'qd_lower_pitch': 3e3,
          'qd_upper_pitch': 1e4, 'tau_lower_pitch': 1e2, 'tau_upper_pitch': 2e2}
 """Synthetic subject (ours): every weight 0.3-1.5 decades away from the paper's."""
+
+SNR_DB = 20.0
+"""Measurement noise (ours): noise RMS = 10 % of the signal RMS, so even the true model
+reaches only VAF = 100 / (1 + 0.01) = 99.0 % against the noisy data."""
 
 
 @pytest.fixture(scope='module')
@@ -32,33 +41,57 @@ def setup():
     def run(d):
         return simulate(ctrl, dyn, d).trial()
 
-    def trials(seed):
-        return [synthetic_trial(Multisine(f, periods=2, rms=0.5, name=f'bw{f}'), run, 20.0,
-                                seed * 10 + i) for i, f in enumerate(PAPER_BANDS)]
+    fit_trials = [synthetic_trial(Multisine(f, periods=2, rms=0.5, name=f'bw{f}'), run,
+                                  SNR_DB, 10 + i) for i, f in enumerate(PAPER_BANDS)]
+    held_out = [synthetic_trial(Multisine(f, periods=2, rms=0.7, name=f'held{f}',
+                                          phase_seed=100 + i), run, SNR_DB, 20 + i)
+                for i, f in enumerate(PAPER_BANDS)]
+    return dyn, model, fit_trials, held_out
 
-    return dyn, model, trials(1), trials(2)
 
-
-@pytest.mark.xfail(strict=True, reason='known gap (issue 5 report): the reduced fit reaches '
-                   'VAF ~93 % x / ~89 % pitch on bw1.2; the slow gravity-sag mode is not fitted '
-                   'well by the time-domain GA yet')
 @pytest.mark.timeout(240)
 def test_fit_recovers_vaf_on_held_out_trials(setup, tmp_path):
-    dyn, model, fit_trials, val_trials = setup
+    dyn, model, fit_trials, held_out = setup
     settings = FitSettings(popsize=8, maxiter=25, minimax_maxiter=10, span_decades=1.5,
                            workers=2, confirm=False)
+    assert FIXED_WEIGHT not in settings.parameters
     ckpt = tmp_path / 'fit.json'
     res = fit(fit_trials, settings, model=model, checkpoint=ckpt, progress=False)
     assert ckpt.is_file()
     # The minimax must not worsen the largest FRF objective it minimises.
     assert max(res.frf_final.values()) <= max(res.frf_ga.values()) + 1e-12
+    assert res.weights.as_dict()[FIXED_WEIGHT] == PAPER_WEIGHTS[FIXED_WEIGHT]
     path = write_weights_yaml(res.weights, tmp_path / 'w.yaml', 'test')
     w = load_weights_yaml(path)
     assert np.allclose(w.state, res.weights.state)
-    vafs = confirm_nonlinear(w, val_trials, controller='linear', workers=1)
+    # The held-out trials were not fitted (other phases, amplitude and noise).
+    assert not {t.name for t in fit_trials} & {t.name for t in held_out}
+    assert not np.allclose(fit_trials[0].d, held_out[0].d)
+    vafs = confirm_nonlinear(w, held_out, controller='linear', workers=1)
+    ceiling = 100.0 / (1.0 + 10 ** (-SNR_DB / 10))
     for name, v in vafs.items():  # the issue's done-when: >= 95 % on held-out trials
         assert v['x_rh'] >= 95.0, (name, v)
         assert v['pitch'] >= 95.0, (name, v)
+        # sanity: nobody beats the noise (0.5 % margin: variance estimate of 2 periods)
+        assert max(v.values()) <= ceiling + 0.5, (name, v)
+
+
+def test_all_six_pitch_weights_are_rejected_as_a_flat_direction():
+    with pytest.raises(FitConfigError, match='flat direction'):
+        FitSettings(parameters=tuple(PAPER_WEIGHTS))
+    assert set(DEFAULT_PARAMETERS) == set(PAPER_WEIGHTS) - {FIXED_WEIGHT}
+
+
+def test_common_weight_scale_leaves_the_linear_loop_unchanged(setup):
+    # Why one weight is fixed: c * weights gives the same controller (gains equal to 1e-9
+    # relative, round-off of the Riccati recursion).
+    _, model, _, _ = setup
+    w = MpcWeights.from_dict(TRUTH)
+    w2 = MpcWeights.from_dict(scale_invariant(TRUTH))
+    assert not np.allclose(w.state[:12], w2.state[:12])
+    a, b = closed_loop(model, w, 25), closed_loop(model, w2, 25)
+    pitch = [0, 3, 6, 9]   # the pitch columns of K (roll/yaw weights are not scaled)
+    assert np.allclose(a.k[:, pitch], b.k[:, pitch], rtol=0, atol=1e-9 * np.abs(a.k).max())
 
 
 def test_checkpoint_resume_skips_done_stages(setup, tmp_path):
@@ -75,4 +108,5 @@ def test_checkpoint_resume_skips_done_stages(setup, tmp_path):
 def test_fit_yaml_loads():
     from headneck_plant.resources import config_path
     s = load_fit_settings(config_path('fit.yaml', 'headneck_lab'))
-    assert set(s.parameters) == set(TRUTH)
+    assert set(s.parameters) == set(TRUTH) - {FIXED_WEIGHT}
+    assert s.torque_reference == 'gravity'
