@@ -15,7 +15,9 @@ per mode and the wiring to check. The launcher
 4. runs for the trial duration (``--duration``, else the stack's, else the profile's length)
    with a one-line progress bar (lockstep: sim time from /clock; realtime: wall time),
 5. stops everything (SIGINT to each process group, then SIGTERM, then SIGKILL; the recorder
-   last so it sees every message) on completion, Ctrl-C/SIGTERM or when a node dies,
+   last so it sees every message) on completion, Ctrl-C/SIGTERM, when the plant dies, or
+   ``DEAD_NODE_GRACE`` after the MPC or player died (a dead recorder is reported, the trial
+   runs on and its bag is repaired),
 6. prints a summary (node exit codes, ticks and deadline misses from the plant's
    /diagnostics, messages per topic in the bag, lockstep speed-up) and exits non-zero if a node
    died or failed.
@@ -53,6 +55,10 @@ PROGRESS_PERIOD = 0.5
 """s, our choice: progress-bar redraw period."""
 END_GRACE = 5.0
 """s, our choice: after the trial time the plant has this long to exit by itself (end_time)."""
+DEAD_NODE_GRACE = 2.0
+"""s, our choice: after the MPC or the player died, the plant (which never blocks its clock in
+real time) runs on this long before the trial is stopped; a dead recorder stops nothing (the
+bag is repaired at the end)."""
 STALL_TIMEOUT = 30.0
 """s, our choice: lockstep trial aborted if sim time does not advance for this long."""
 RECORDER_READY_TOPIC = '/headneck/recorder_ready'
@@ -131,11 +137,14 @@ def node_command(spec: NodeSpec, mode: str, context: Mapping[str, Any],
 def make_plan(stack: Stack, mode: Optional[str] = None, duration: Optional[float] = None,
               profile: Optional[str] = None, bag_dir: Optional[Path] = None,
               perturbation_bag: Optional[Path] = None, record: Optional[bool] = None,
-              profile_duration: Optional[float] = None) -> Plan:
+              profile_duration: Optional[float] = None,
+              perturbation_csv: Optional[Path] = None) -> Plan:
     """Resolve mode, duration, perturbation and per-node commands of a trial."""
     mode = mode or stack.mode
     if perturbation_bag is not None:
         source, spec = 'bag', str(perturbation_bag)
+    elif perturbation_csv is not None:
+        source, spec = 'csv', str(perturbation_csv)
     else:
         source, spec = 'synth', profile or stack.profile
     dur = duration or stack.duration or profile_duration
@@ -496,6 +505,8 @@ class Trial:
         last_sim, last_change = -1.0, time.monotonic()
         plant = 'plant' if 'plant' in self.procs else None
         end_seen: Optional[float] = None
+        reported: set = set()
+        abort_at: Optional[float] = None
         while True:
             rclpy.spin_once(node, timeout_sec=POLL_PERIOD)
             now = time.monotonic()
@@ -512,10 +523,23 @@ class Trial:
                 self.failures.append(f'stopped by {self.stop_requested}')
                 return EXIT_INTERRUPTED
             for p in self._dead():
+                if p.key in reported:
+                    continue
+                reported.add(p.key)
                 if p.key == plant and p.popen.returncode == 0 and t >= 0.9 * total:
                     return EXIT_OK  # the plant ended the trial at end_time
                 self.failures.append(f'{p.key} died (exit code {p.popen.returncode}) at '
                                      f't = {t:.2f} s')
+                print(f'[trial] {p.key} died (exit code {p.popen.returncode}) at t = {t:.2f} s'
+                      + ('' if p.key in (plant, RECORDER) else
+                         f'; the plant runs on for at most {DEAD_NODE_GRACE:g} s'), flush=True)
+                if p.key == plant or plant is None:
+                    return EXIT_NODE_FAILED
+                if p.key != RECORDER:
+                    # the plant keeps ticking without it (deadline or perturbation misses,
+                    # maybe a limit stop): the specified behaviour, shown for a while
+                    abort_at = min(abort_at or math.inf, now + DEAD_NODE_GRACE)
+            if abort_at is not None and now >= abort_at:
                 return EXIT_NODE_FAILED
             if t >= total:
                 end_seen = end_seen or now
@@ -621,8 +645,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--duration', type=float, help='trial length (s)')
     p.add_argument('--profile', help='perturbation profile (name or YAML path)')
     p.add_argument('--bag-dir', type=Path, help='bag directory to create')
-    p.add_argument('--perturbation-bag', type=Path,
-                   help='take the trunk perturbation from this bag (player source: bag)')
+    src = p.add_mutually_exclusive_group()
+    src.add_argument('--perturbation-bag', type=Path,
+                     help='take the trunk perturbation from this bag (player source: bag)')
+    src.add_argument('--perturbation-csv', type=Path,
+                     help='take the trunk perturbation from this CSV (player source: csv)')
     p.add_argument('--no-record', action='store_true', help='do not start the recorder')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     p.add_argument('--print-commands', action='store_true',
@@ -638,12 +665,16 @@ def main(argv: Optional[List[str]] = None) -> None:
         sys.exit(EXIT_BAD_INPUT)
     try:
         stack = load_stack(args.stack)
-        source = 'bag' if args.perturbation_bag else 'synth'
-        spec = str(args.perturbation_bag) if args.perturbation_bag else (
-            args.profile or stack.profile)
+        if args.perturbation_bag:
+            source, spec = 'bag', str(args.perturbation_bag)
+        elif args.perturbation_csv:
+            source, spec = 'csv', str(args.perturbation_csv)
+        else:
+            source, spec = 'synth', args.profile or stack.profile
         length = check_perturbation(source, spec)
         plan = make_plan(stack, args.mode, args.duration, args.profile, args.bag_dir,
-                         args.perturbation_bag, False if args.no_record else None, length)
+                         args.perturbation_bag, False if args.no_record else None, length,
+                         args.perturbation_csv)
         if plan.bag_dir is not None and plan.bag_dir.exists() and any(plan.bag_dir.iterdir()):
             raise StackError(f'--bag-dir {plan.bag_dir}: exists and is not empty')
     except StackError as exc:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import math
 import os
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Sequence, Tuple
 
 TICK_TOPICS = ('/headneck/joint_states', '/headneck/torque_cmd', '/trunk/accel')
 """Per-tick topics the summary counts from t0: states, commands, perturbations."""
@@ -115,3 +115,19 @@ def read_trial(bag_dir: os.PathLike) -> TrialNumbers:
 
 def _stamp_ns_header(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def read_topics(bag_dir: os.PathLike,
+                topics: Sequence[str]) -> Dict[str, List[Tuple[int, object]]]:
+    """(header stamp ns, deserialized message) per topic in bag order, read with rosbags (for
+    stamped types: every topic of docs/interfaces.md but /clock)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out: Dict[str, List[Tuple[int, object]]] = {t: [] for t in topics}
+    with Reader(Path(bag_dir)) as reader:
+        for conn, _, raw in reader.messages():
+            if conn.topic in out:
+                msg = store.deserialize_cdr(raw, conn.msgtype)
+                out[conn.topic].append((_stamp_ns(msg), msg))
+    return out

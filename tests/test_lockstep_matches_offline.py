@@ -1,0 +1,85 @@
+"""A lockstep trial over topics (launch_trial, four processes) reproduces the in-process offline
+loop (headneck_lab.simulator) with the same profile, body and MPC settings to round-off.
+
+The only difference between the two is transport: the MPC node rebuilds the trunk state from
+/trunk/odom (rpy -> quaternion -> rpy, ~1e-16 rad) and every value crosses CDR as float64
+(exact). So the trajectories agree to round-off amplified by the closed loop; the tolerance is
+1e-9 (rad, rad/s, N m), about 1e6 times the round-off of one tick and far below anything a
+wrong pairing of x_k, u_k, d_k would give (one tick of delay changes torques by ~1e-2 N m).
+"""
+
+from dataclasses import replace
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from headneck_lab.simulator import simulate, SimulationSettings
+from headneck_lab.trial_summary import read_topics
+from headneck_mpc.ocp import load_mpc_settings, prediction_dynamics
+from headneck_mpc.solver import RtiController
+from headneck_plant.dynamics import Dynamics
+from headneck_plant.model import default_body_path, load_body
+from headneck_plant.plant import reorder_joints
+from headneck_plant.resources import config_path
+from headneck_plant.testing import ros_test_env
+from perturbation_player.signals import load_profile
+
+ROOT = Path(__file__).resolve().parents[1]
+PROFILE = 'ap_0p3_2p0'
+DURATION = 2.0      # s, 400 ticks
+DT_NS = 5_000_000
+TOL = 1e-9          # see the module docstring
+
+
+def _offline(n: int):
+    settings = load_mpc_settings(config_path('mpc.yaml', 'headneck_mpc'))
+    # as the MPC node in lockstep: no feedback time budget (the plant waits)
+    settings = replace(settings, feedback_budget_ms=math.inf)
+    controller = RtiController(settings, prediction_dynamics(settings))
+    d = load_profile(PROFILE).samples(0.005)[:n]
+    plant_dyn = Dynamics(load_body(default_body_path()))
+    return simulate(controller, plant_dyn, d, SimulationSettings()), d
+
+
+def test_lockstep_trial_reproduces_the_offline_loop(tmp_path):
+    n = int(round(DURATION / 0.005))
+    bag_dir = tmp_path / 'bag'
+    r = subprocess.run([sys.executable, '-m', 'headneck_lab.launcher', '--stack',
+                        str(ROOT / 'config' / 'stack.yaml'), '--mode', 'lockstep',
+                        '--profile', PROFILE, '--duration', str(DURATION), '--bag-dir',
+                        str(bag_dir), '--no-progress'],
+                       env=ros_test_env(), capture_output=True, text=True, timeout=170)
+    assert r.returncode == 0, r.stdout + r.stderr
+    speed = re.search(r'speed-up x([0-9.]+)', r.stdout)
+    assert speed, r.stdout
+    print(f'lockstep speed-up (sim/wall) x{speed.group(1)}')
+
+    res, d = _offline(n)
+    assert res.completed
+    topics = read_topics(bag_dir, ['/headneck/joint_states', '/headneck/torque_cmd',
+                                   '/trunk/accel'])
+    states = {s: m for s, m in topics['/headneck/joint_states']}
+    cmds = {s: m for s, m in topics['/headneck/torque_cmd']}
+    accels = {s: m for s, m in topics['/trunk/accel']}
+    x_err = u_err = d_err = 0.0
+    for k in range(n):
+        s = k * DT_NS
+        st, cmd, acc = states[s], cmds[s], accels[s]
+        xj = np.concatenate([reorder_joints(st.name, st.position),
+                             reorder_joints(st.name, st.velocity)])
+        u = reorder_joints(cmd.name, cmd.effort)
+        dk = np.array([acc.accel.linear.x, acc.accel.linear.y, acc.accel.linear.z,
+                       acc.accel.angular.x, acc.accel.angular.y, acc.accel.angular.z])
+        x_err = max(x_err, float(np.max(np.abs(xj - res.x[k, :12]))))
+        u_err = max(u_err, float(np.max(np.abs(u - res.u[k]))))
+        d_err = max(d_err, float(np.max(np.abs(dk - d[k]))))
+    print(f'max |x_topics - x_offline| {x_err:.3g}, |u| {u_err:.3g} N m, |d| {d_err:.3g} '
+          f'over {n} ticks')
+    assert d_err == 0.0                      # the same samples, float64 over CDR
+    assert x_err < TOL and u_err < TOL, (x_err, u_err)
+    # the loop did something: torques well away from zero, so the comparison is not trivial
+    assert float(np.max(np.abs(res.u))) > 0.1

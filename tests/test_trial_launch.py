@@ -1,0 +1,289 @@
+"""Whole trials through ``launch_trial`` (four node processes + recorder): a short real-time
+trial, a killed recorder, a killed MPC, a perturbation replayed from a recorded bag and bad
+perturbation files. Bags are counted with rosbags (an independent reader)."""
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+import pytest
+
+from headneck_lab import bag
+from headneck_lab.trial_summary import read_topics, read_trial
+from headneck_plant.testing import ros_test_env
+
+ROOT = Path(__file__).resolve().parents[1]
+STACK = ROOT / 'config' / 'stack.yaml'
+DT_NS = 5_000_000
+NODE_MODULES = ('headneck_lab.recorder_node', 'headneck_mpc.mpc_node',
+                'headneck_plant.plant_node', 'perturbation_player.player_node')
+
+
+def launcher_cmd(*args: str) -> List[str]:
+    return [sys.executable, '-m', 'headneck_lab.launcher', '--stack', str(STACK),
+            '--no-progress', *args]
+
+
+class Launch:
+    """A running launcher; a thread collects its stdout lines."""
+
+    def __init__(self, args: Sequence[str], env: Dict[str, str]) -> None:
+        self.popen = subprocess.Popen(launcher_cmd(*args), env=env, stdout=subprocess.PIPE,
+                                      stderr=subprocess.STDOUT, text=True,
+                                      start_new_session=True)
+        self.lines: List[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.popen.stdout:
+            self.lines.append(line.rstrip('\n'))
+
+    @property
+    def text(self) -> str:
+        return '\n'.join(self.lines)
+
+    def wait_line(self, needle: str, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(needle in line for line in list(self.lines)):
+                return True
+            if self.popen.poll() is not None:
+                self._reader.join(2.0)
+                return any(needle in line for line in self.lines)
+            time.sleep(0.05)
+        return False
+
+    def wait(self, timeout: float) -> int:
+        try:
+            code = self.popen.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.popen.pid, signal.SIGINT)   # the launcher stops its nodes
+            self.popen.wait(30)
+            raise AssertionError(f'launcher did not end within {timeout} s:\n{self.text}')
+        self._reader.join(5.0)
+        return code
+
+    def node_pids(self) -> Dict[str, int]:
+        """Node module -> pid of the launcher's live children."""
+        out = {}
+        for entry in Path('/proc').iterdir():
+            if not entry.name.isdigit():
+                continue
+            try:
+                if int((entry / 'stat').read_text().rsplit(')', 1)[1].split()[1]) != \
+                        self.popen.pid:
+                    continue
+                cmd = (entry / 'cmdline').read_bytes().split(b'\0')
+            except (OSError, ValueError, IndexError):
+                continue
+            for module in NODE_MODULES:
+                if module.encode() in cmd:
+                    out[module] = int(entry.name)
+        return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = (Path('/proc') / str(pid) / 'stat').read_text().rsplit(')', 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != 'Z'
+
+
+def assert_nothing_left(pids: Sequence[int]) -> None:
+    left = [p for p in pids if alive(p)]
+    assert not left, f'node processes still running: {left}'
+
+
+def accel(msg) -> np.ndarray:
+    a, w = msg.accel.linear, msg.accel.angular
+    return np.array([a.x, a.y, a.z, w.x, w.y, w.z])
+
+
+# ---------------------------------------------------------------------------------------------
+
+REALTIME_DURATION = 4.0
+"""s: 800 ticks; short, the 60 s acceptance run is the coordinator's (quiet machine)."""
+REALTIME_MIN_RATE = 150.0
+"""Hz, loose on purpose: on a loaded 2-core CI machine (four Python nodes, other test runs)
+the plant's wall timer skips callbacks (measured 165-197 Hz here); a broken timer or a
+blocked tick gives far less."""
+OVERLOADED_MISSES = 0.5
+"""Deadline-miss fraction above which the MPC demonstrably cannot keep up on this machine
+(measured 69-97 % here with other engineers' runs): a head fall is then the specified
+behaviour (the plant holds late commands and never blocks its clock), not a bug; the test
+reports it as xfail after checking the recording."""
+
+
+def test_realtime_trial_four_nodes(tmp_path):
+    d = tmp_path / 'bag'
+    launch = Launch(['--mode', 'realtime', '--duration', str(REALTIME_DURATION), '--bag-dir',
+                     str(d)], ros_test_env())
+    assert launch.wait_line('nodes started', 30), launch.text
+    pids = list(launch.node_pids().values())
+    code = launch.wait(120)
+    out = launch.text
+    assert 'recorder matched on' in out, out
+    assert_nothing_left(pids)
+    n = read_trial(d)
+    ticks = int(n.plant_number('tick'))
+    assert n.t0_ns is not None and n.t0_ns % DT_NS == 0, n
+    # every tick's state recorded once from t0 (x_0..x_ticks), counted with rosbags
+    assert n.distinct_from_t0['/headneck/joint_states'] == n.from_t0[
+        '/headneck/joint_states'] == ticks + 1, (n, out)
+    # commands: one per answered state at most, each answering a recorded state
+    topics = read_topics(d, ['/headneck/joint_states', '/headneck/torque_cmd', '/trunk/accel'])
+    states = {s for s, _ in topics['/headneck/joint_states']}
+    # (before t0 the MPC also answers x_0 copies published before the recorder matched)
+    cmds = [s for s, _ in topics['/headneck/torque_cmd'] if s >= n.t0_ns]
+    assert len(cmds) == len(set(cmds)) and set(cmds) <= states, out
+    misses = int(n.plant_number('deadline_misses'))
+    answered_on_time = ticks - misses
+    assert 0 <= answered_on_time <= n.from_t0['/headneck/torque_cmd']
+    # perturbation: one sample per grid tick, stamps strictly increasing on the dt grid
+    acc = [s for s, _ in topics['/trunk/accel']]
+    assert all(b > a for a, b in zip(acc, acc[1:])) and all(s % DT_NS == 0 for s in acc)
+    last_state = max(states)
+    profile = [s for s in acc if n.t0_ns <= s <= last_state]
+    # the player skips samples when its timer is late (counted), never bursts: >= 75 %
+    assert len(profile) >= 0.75 * ticks, (len(profile), ticks)
+    fraction = misses / ticks if ticks else 1.0
+    rate = n.plant_number('run_tick_rate_hz')
+    print(f'realtime: {ticks} ticks, {rate:.1f} Hz, deadline misses {100 * fraction:.1f} %, '
+          f'{len(cmds)} commands, state {n.plant.get("state")}')
+    if code != 0 and n.plant.get('state') == 'limit_stop' and fraction > OVERLOADED_MISSES:
+        pytest.xfail(f'machine overloaded: {100 * fraction:.0f} % deadline misses, the head '
+                     'fell (specified behaviour); recording checked')
+    assert code == 0, out
+    for line in ('node recorder  exit 0', 'node mpc       exit 0', 'node plant     exit 0',
+                 'node player    exit 0'):
+        assert line in out, out
+    assert ticks == int(round(REALTIME_DURATION / 0.005)) and rate > REALTIME_MIN_RATE, n
+
+
+def test_recorder_killed_mid_trial(tmp_path):
+    # lockstep: the trial itself is deterministic and independent of the recorder
+    d = tmp_path / 'bag'
+    launch = Launch(['--mode', 'lockstep', '--duration', '4', '--bag-dir', str(d)],
+                    ros_test_env())
+    assert launch.wait_line('running', 60), launch.text
+    pids = launch.node_pids()
+    assert set(pids) == set(NODE_MODULES), pids
+    time.sleep(1.5)   # the bag's first chunks are flushed (flush_period 1 s)
+    os.kill(pids['headneck_lab.recorder_node'], signal.SIGKILL)
+    code = launch.wait(120)
+    out = launch.text
+    assert code != 0, out
+    assert 'recorder died (exit code -9)' in out, out
+    assert 'node plant     exit 0' in out and 'node mpc       exit 0' in out, out
+    assert 'node player    exit 0' in out, out
+    assert 'repairing' in out, out                     # no metadata.yaml: bag repaired
+    assert_nothing_left(list(pids.values()))
+    assert (d / bag.METADATA_FILE).is_file()
+    n = read_trial(d)                                  # rosbags reads the repaired bag
+    got = n.from_t0['/headneck/joint_states']
+    assert got > 0 and n.distinct_from_t0['/headneck/joint_states'] == got, n
+    # what was written is a gap-free prefix of the ticks (0, dt, 2 dt, ...)
+    stamps = [s for s, _ in read_topics(d, ['/headneck/joint_states'])[
+        '/headneck/joint_states']]
+    assert stamps == [k * DT_NS for k in range(len(stamps))]
+
+
+def test_mpc_killed_mid_trial(tmp_path):
+    d = tmp_path / 'bag'
+    launch = Launch(['--mode', 'realtime', '--duration', '6', '--bag-dir', str(d)],
+                    ros_test_env())
+    assert launch.wait_line('running', 60), launch.text
+    pids = launch.node_pids()
+    assert set(pids) == set(NODE_MODULES), pids
+    time.sleep(1.0)
+    os.kill(pids['headneck_mpc.mpc_node'], signal.SIGKILL)
+    code = launch.wait(120)
+    out = launch.text
+    assert code != 0, out
+    assert 'mpc died (exit code -9)' in out, out
+    assert_nothing_left(list(pids.values()))
+    n = read_trial(d)
+    ticks = int(n.plant_number('tick'))
+    cmds = n.from_t0['/headneck/torque_cmd']
+    # the plant ticked on without commands: every tick after the last command is a miss
+    assert ticks > cmds and int(n.plant_number('deadline_misses')) >= ticks - cmds, (n, out)
+    assert n.plant.get('state') in ('limit_stop', 'running'), n.plant
+    assert n.distinct_from_t0['/headneck/joint_states'] >= ticks, n
+
+
+def test_perturbation_replayed_from_a_recorded_bag(tmp_path):
+    first, second = tmp_path / 'first', tmp_path / 'second'
+    r = subprocess.run(launcher_cmd('--mode', 'lockstep', '--duration', '1.5', '--bag-dir',
+                                    str(first)), env=ros_test_env(), capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = subprocess.run(launcher_cmd('--mode', 'lockstep', '--duration', '1.0', '--bag-dir',
+                                    str(second), '--perturbation-bag', str(first)),
+                       env=ros_test_env(), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rec = {s: accel(m) for s, m in read_topics(first, ['/trunk/accel'])['/trunk/accel']}
+    rep = {s: accel(m) for s, m in read_topics(second, ['/trunk/accel'])['/trunk/accel']}
+    ticks = int(round(1.0 / 0.005))
+    assert sorted(rep) == [k * DT_NS for k in range(ticks + 2)], sorted(rep)[:5]
+    for s, value in rep.items():
+        np.testing.assert_array_equal(value, rec[s], err_msg=f'stamp {s} ns')
+    assert max(float(np.max(np.abs(v))) for v in rep.values()) > 0.0
+
+
+def _csv(path: Path, rows: List[str], header: str = 't,ax,ay,az,alpha_x,alpha_y,alpha_z',
+         comment: Optional[str] = None) -> Path:
+    lines = ([comment] if comment else []) + [header] + rows
+    path.write_text('\n'.join(lines) + '\n')
+    return path
+
+
+def _rows(n: int, dt: float = 0.005, bad: Optional[int] = None) -> List[str]:
+    return [f'{k * dt:.6f},{"nan" if k == bad else 0.1},0,0,0,0,0' for k in range(n)]
+
+
+@pytest.mark.parametrize('case, needle', [
+    ('missing_column', 'line 1: missing column'),
+    ('nan', 'line 5, column'),
+    ('wrong_rate', 'wrong rate 100 Hz, expected 200 Hz'),   # signals.py names no line here
+])
+def test_bad_perturbation_file_through_the_launcher(tmp_path, case, needle):
+    f = tmp_path / f'{case}.csv'
+    if case == 'missing_column':
+        _csv(f, [r.rsplit(',', 1)[0] for r in _rows(10)],
+             header='t,ax,ay,az,alpha_x,alpha_y')
+    elif case == 'nan':
+        _csv(f, _rows(10, bad=3))                  # header line 1, row k=3 is line 5
+    else:
+        _csv(f, _rows(10, dt=0.01), comment='# rate: 200')   # t column says 100 Hz
+    env = ros_test_env()
+    r = subprocess.run(launcher_cmd('--mode', 'lockstep', '--duration', '1', '--bag-dir',
+                                    str(tmp_path / 'bag'), '--perturbation-csv', str(f)),
+                       env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert str(f) in r.stderr and needle in r.stderr, r.stderr
+    assert not (tmp_path / 'bag').exists()
+    assert not _node_processes(env['ROS_DOMAIN_ID'])   # nothing started, nothing left
+
+
+def _node_processes(domain: str) -> List[int]:
+    """Node processes (NODE_MODULES) running in ROS domain ``domain`` (this test's only)."""
+    out = []
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit():
+            try:
+                cmd = (entry / 'cmdline').read_bytes()
+                env = (entry / 'environ').read_bytes().split(b'\0')
+            except OSError:
+                continue
+            if (any(m.encode() in cmd for m in NODE_MODULES)
+                    and f'ROS_DOMAIN_ID={domain}'.encode() in env):
+                out.append(int(entry.name))
+    return out
