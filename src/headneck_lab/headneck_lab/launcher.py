@@ -165,6 +165,7 @@ def make_plan(stack: Stack, mode: Optional[str] = None, duration: Optional[float
     plan.wires = [w for w in stack.wires_for(mode) if w.publisher in present]
     for w in plan.wires:
         w.subscribers = [s for s in w.subscribers if s in present]
+    plan.wires = [w for w in plan.wires if w.subscribers]   # e.g. recorder-only wires
     context = plan_context(plan)
     for key, ns in stack.nodes.items():
         if key == RECORDER:
