@@ -55,9 +55,13 @@ def rti_controller(dynamics: Dynamics, weights: Optional[MpcWeights] = None,
     """headneck_mpc RtiController with ``weights`` over the settings of ``mpc_config``.
 
     The controller predicts with ``dynamics`` (pass the MPC's own body if it differs).
+    Offline there is no deadline: the feedback time budget is switched off (as the MPC node
+    does in lockstep), so a loaded machine cannot swap solutions for fallbacks and the run
+    is deterministic (measured: with the 4 ms budget, 200-300 fallbacks in 2000 ticks on the
+    busy 2-core machine, head pitch differing by 50 % between identical runs).
     """
     from headneck_mpc.solver import RtiController
-    settings = default_settings(mpc_config)
+    settings = replace(default_settings(mpc_config), feedback_budget_ms=float('inf'))
     if weights is not None:
         settings = replace(settings, **{k: tuple(v) for k, v in weight_fields(weights).items()})
     return RtiController(settings, dynamics)

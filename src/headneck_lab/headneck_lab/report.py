@@ -10,15 +10,27 @@ ROS-free (matplotlib, Agg backend). For each trial pair it writes
 CLI (``report``)::
 
     report --experiment exp.csv --model run.csv [--label ap_0p3_2p0] --out report_dir
+    report --bag runs/X/bag [--experiment exp.csv] [--profile ap_0p3_2p0] --out report_dir
 
 Inputs are trial CSVs (:mod:`headneck_lab.experiment`) or MCAP bags (``.mcap`` / a bag
 directory); a simulator ``.npz`` needs ``simulate --out run.csv`` instead.
+
+From a recorded trial (``--bag``): the bag's head response (the stack's model) is compared
+with a reference. With ``--experiment`` that is the experiment CSV (same rate, both cut to
+the shorter). Without it (our choice) the reference is the OFFLINE SIMULATION of the same
+perturbation: the bag's recorded /trunk/accel samples replayed from rest through
+headneck_lab.simulator with the RTI MPC of config/mpc.yaml. A lockstep trial must match it
+to round-off (VAF 100 %); a real-time trial shows what deadline misses and jitter cost.
+The multisine period and lines (needed for the FRF and coherence) come from ``--profile``,
+else from the installed perturbation profile whose samples match the recorded perturbation
+(:func:`match_profile`); the compared window is that profile's analysis window (whole
+periods after its fade-in), shifted to where the profile starts in the bag.
 """
 
 import argparse
 from pathlib import Path
 import sys
-from typing import List, Optional, Sequence, Tuple
+from typing import Any, List, Optional, Sequence, Tuple
 
 import matplotlib
 import matplotlib.ticker
@@ -40,8 +52,10 @@ FREQ_TICKS = (0.3, 0.5, 1.0, 2.0, 4.0, 8.0)
 
 
 def figure(exp: Trial, mod: Trial, cmp: Comparison, pair: Tuple[str, str], title: str,
-           path: Path) -> Path:
-    """One 4-row x 2-column figure (time, gain, phase, coherence) for two signals."""
+           path: Path, labels: Tuple[str, str] = ('experiment', 'model')) -> Path:
+    """One 4-row x 2-column figure (time, gain, phase, coherence) for two signals;
+    ``labels`` name the reference (``exp``) and the model curves."""
+    le, lm = labels
     fig, axes = plt.subplots(4, 2, figsize=(12, 11), constrained_layout=True)
     a, b = cmp.window
     t = exp.t[a:b] - exp.t[a]
@@ -49,28 +63,32 @@ def figure(exp: Trial, mod: Trial, cmp: Comparison, pair: Tuple[str, str], title
     for col, k in enumerate(pair):
         unit = HEAD_UNITS[k]
         ax = axes[0, col]
-        ax.plot(t, exp.signals[k][a:b], color='0.3', lw=0.8, label='experiment')
-        ax.plot(t, mod.signals[k][a:b], color='tab:red', lw=0.8, label='model')
+        ax.plot(t, exp.signals[k][a:b], color='0.3', lw=0.8, label=le)
+        ax.plot(t, mod.signals[k][a:b], color='tab:red', lw=0.8, label=lm)
         ax.set(title=f'{LABELS[k]} (VAF {cmp.vaf[k]:.1f} %)', xlabel='time (s)',
                ylabel=f'{k} ({unit})')
         ax.legend(loc='upper right')
         ax = axes[1, col]
-        ax.loglog(fe.freqs, np.abs(fe.h[k]), 'o-', color='0.3', ms=3, label='experiment')
-        ax.loglog(fm.freqs, np.abs(fm.h[k]), 's-', color='tab:red', ms=3, label='model')
+        ax.loglog(fe.freqs, np.abs(fe.h[k]), 'o-', color='0.3', ms=3, label=le)
+        ax.loglog(fm.freqs, np.abs(fm.h[k]), 's-', color='tab:red', ms=3, label=lm)
         ax.set(title='gain', xlabel='frequency (Hz)', ylabel=f'gain ({unit} per m/s$^2$)')
         ax.legend()
         ax = axes[2, col]
         ax.semilogx(fe.freqs, np.degrees(np.unwrap(np.angle(fe.h[k]))), 'o-', color='0.3',
-                    ms=3, label='experiment')
+                    ms=3, label=le)
         ax.semilogx(fm.freqs, np.degrees(np.unwrap(np.angle(fm.h[k]))), 's-', color='tab:red',
-                    ms=3, label='model')
+                    ms=3, label=lm)
         ax.set(title='phase', xlabel='frequency (Hz)', ylabel='phase (deg)')
         ax.legend()
         ax = axes[3, col]
-        ax.semilogx(fe.freqs, fe.coherence[k], 'o-', color='0.3', ms=3, label='experiment')
-        ax.semilogx(fm.freqs, fm.coherence[k], 's-', color='tab:red', ms=3, label='model')
+        ax.semilogx(fe.freqs, fe.coherence[k], 'o-', color='0.3', ms=3, label=le)
+        ax.semilogx(fm.freqs, fm.coherence[k], 's-', color='tab:red', ms=3, label=lm)
         ax.set(title='coherence (trunk accel x -> signal)', xlabel='frequency (Hz)',
-               ylabel='coherence (-)', ylim=(0.0, 1.05))
+               ylabel='coherence (-)', ylim=(0.0, 1.05),
+               xlim=(fe.freqs.min() * 0.9, fe.freqs.max() * 1.1))
+        if not np.any(np.isfinite(fe.coherence[k])):
+            ax.text(0.5, 0.5, 'coherence needs >= 2 periods in the window', ha='center',
+                    transform=ax.transAxes)
         ax.legend(loc='lower left')
         for ax in axes[:, col]:
             ax.grid(True, which='both', alpha=0.3)
@@ -84,11 +102,14 @@ def figure(exp: Trial, mod: Trial, cmp: Comparison, pair: Tuple[str, str], title
     return path
 
 
-def write_report(pairs: Sequence[Tuple[str, Trial, Trial]], out: Path, skip_periods: int = 1
-                 ) -> Path:
-    """Plots and ``report.md`` for (label, experiment, model) pairs in directory ``out``."""
+def write_report(pairs: Sequence[Tuple[str, Trial, Trial]], out: Path, skip_periods: int = 1,
+                 labels: Tuple[str, str] = ('experiment', 'model'),
+                 notes: Sequence[str] = ()) -> Path:
+    """Plots and ``report.md`` for (label, reference, model) pairs in directory ``out``;
+    ``labels`` name the reference and model curves, ``notes`` are extra Markdown lines."""
     out.mkdir(parents=True, exist_ok=True)
-    lines: List[str] = ['# headneck validation report', '',
+    lines: List[str] = ['# headneck validation report', '', *notes, '',
+                        f'Reference: {labels[0]}; model: {labels[1]}.', '',
                         f'Steady window: after {skip_periods} transient period(s). VAF = (1 - '
                         'var(y_exp - y_mod) / var(y_exp)) x 100 %.', '',
                         '| trial | VAF x_rh % | VAF v_rh % | VAF pitch % | VAF pitch rate % |',
@@ -97,9 +118,9 @@ def write_report(pairs: Sequence[Tuple[str, Trial, Trial]], out: Path, skip_peri
     for label, exp, mod in pairs:
         cmp = compare(exp, mod, skip_periods)
         figure(exp, mod, cmp, ('x_rh', 'v_rh'), f'{label}: head x (cf. paper Fig. 3)',
-               out / f'{label}_x.png')
+               out / f'{label}_x.png', labels)
         figure(exp, mod, cmp, ('pitch', 'pitch_rate'), f'{label}: head pitch (cf. Fig. 4)',
-               out / f'{label}_pitch.png')
+               out / f'{label}_pitch.png', labels)
         v = cmp.vaf
         lines.append(f'| {label} | {v["x_rh"]:.1f} | {v["v_rh"]:.1f} | {v["pitch"]:.1f} | '
                      f'{v["pitch_rate"]:.1f} |')
@@ -121,15 +142,125 @@ def _load(path: Path) -> Trial:
     return read_csv(path)
 
 
+PROFILE_DIR_PROBE = 'ap_0p3_2p0'
+"""A profile name used only to locate the installed profiles directory (perturbation_player
+has no listing function)."""
+
+MATCH_TOL = 1e-9
+"""m/s^2: recorded and profile samples are the same float64 values (CDR keeps doubles), so a
+match is exact to round-off (ours)."""
+
+
+def _first_active(d: np.ndarray) -> int:
+    nz = np.nonzero(np.any(d != 0.0, axis=1))[0]
+    return int(nz[0]) if nz.size else -1
+
+
+def match_profile(d: np.ndarray, dt: float) -> Tuple[Any, int]:
+    """(profile, offset): the installed perturbation profile whose samples equal the recorded
+    perturbation ``d`` (n, 6) from its first nonzero sample on, and the bag sample index of the
+    profile's sample 0. Raises ValueError if none matches (pass ``--profile``)."""
+    from perturbation_player.signals import load_profile, profile_path
+    i0 = _first_active(d)
+    if i0 < 0:
+        raise ValueError('bag: the recorded perturbation is all zero (no profile to match)')
+    for path in sorted(profile_path(PROFILE_DIR_PROBE).parent.glob('*.yaml')):
+        prof = load_profile(path)
+        ps = prof.samples(dt)
+        j0 = _first_active(ps)
+        m = min(ps.shape[0] - j0, d.shape[0] - i0)
+        if j0 < 0 or m < 10 or i0 - j0 < 0:
+            continue
+        if np.max(np.abs(ps[j0:j0 + m] - d[i0:i0 + m])) <= MATCH_TOL:
+            return prof, i0 - j0
+    raise ValueError('bag: no installed perturbation profile matches the recorded '
+                     '/trunk/accel samples; pass --profile NAME')
+
+
+def offline_reference(bag: Trial) -> Trial:
+    """The offline simulation (RTI MPC of config/mpc.yaml, plant from rest) of the bag's
+    recorded perturbation, on the bag's time grid."""
+    from headneck_lab.simulator import make_controller, simulate
+    from headneck_plant.dynamics import Dynamics
+    from headneck_plant.model import default_body_path, load_body
+    dyn = Dynamics(load_body(default_body_path()))
+    res = simulate(make_controller('rti', dyn), dyn, bag.d)
+    if not res.completed:
+        raise RuntimeError(f'offline simulation stopped at tick {res.stopped_at} (limits)')
+    return Trial(bag.t.copy(), bag.d.copy(), res.signals, 'offline simulation', bag.period,
+                 bag.excited)
+
+
+def bag_report(bag_path: Path, out: Path, experiment: Optional[Path] = None,
+               profile: Optional[str] = None, label: Optional[str] = None,
+               skip_periods: int = 1) -> Path:
+    """Report of a recorded trial (module docstring: reference, profile, window)."""
+    from perturbation_player.signals import load_profile
+    bag = read_mcap(bag_path, name='bag (stack)')
+    if profile is not None:
+        prof = load_profile(profile)
+        j0 = _first_active(prof.samples(bag.dt))
+        offset = _first_active(bag.d) - j0
+    else:
+        prof, offset = match_profile(bag.d, bag.dt)
+    if prof.period is None or prof.analysis_window is None:
+        raise ValueError(f'profile {prof.name}: not a multisine (no period/lines for the FRF)')
+    p = int(round(prof.period / bag.dt))
+    a = offset + int(round(prof.analysis_window[0] / bag.dt))
+    whole = (min(offset + int(round(prof.analysis_window[1] / bag.dt)), bag.t.size) - a) // p
+    notes = [f'Bag: `{bag_path}`; perturbation profile `{prof.name}` (period {prof.period:g} s, '
+             f'{prof.excited_frequencies.size} lines), starting at bag sample {offset}.']
+    if whole < 1:
+        raise ValueError(f'bag {bag_path}: no whole period of {prof.name} after its fade-in '
+                         f'({bag.t.size} samples); record a longer trial')
+    if whole <= skip_periods:
+        notes.append(f'Only {whole} whole period(s) recorded: no transient period skipped, '
+                     'coherence undefined with one period.')
+        skip_periods = 0
+    bag.period, bag.excited = prof.period, prof.excited_frequencies
+    if experiment is not None:
+        ref = read_csv(experiment)
+        ref_label = f'experiment ({experiment.name})'
+        n = min(ref.t.size, bag.t.size)
+        ref, model = ref.slice(0, n), bag.slice(0, n)
+        ref.period, ref.excited = prof.period, prof.excited_frequencies
+        a = max(a, 0)
+        whole = min(whole, (n - a) // p)
+    else:
+        ref, model = offline_reference(bag), bag
+        ref_label = 'offline simulation'
+        notes.append('Reference: the offline simulation of the recorded perturbation (RTI '
+                     'MPC of mpc.yaml, plant from rest); lockstep trials match it to '
+                     'round-off.')
+    ref, model = ref.slice(a, a + whole * p), model.slice(a, a + whole * p)
+    return write_report([(label or prof.name, ref, model)], out, skip_periods,
+                        (ref_label, 'stack (bag)'), notes)
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``report``."""
     p = argparse.ArgumentParser(prog='report', description=__doc__.split('\n')[0])
-    p.add_argument('--experiment', type=Path, required=True, help='trial CSV or MCAP bag')
-    p.add_argument('--model', type=Path, required=True, help='trial CSV or MCAP bag')
-    p.add_argument('--label', help='trial label (default: experiment file stem)')
+    p.add_argument('--bag', type=Path, help='recorded trial (bag directory or .mcap)')
+    p.add_argument('--experiment', type=Path, help='trial CSV or MCAP bag')
+    p.add_argument('--model', type=Path, help='trial CSV or MCAP bag (without --bag)')
+    p.add_argument('--profile', help='perturbation profile of --bag (default: matched)')
+    p.add_argument('--label', help='trial label (default: experiment file stem / profile)')
     p.add_argument('--skip-periods', type=int, default=1)
     p.add_argument('--out', type=Path, required=True, help='output directory')
     args = p.parse_args(argv)
+    if args.bag is not None:
+        if args.model is not None:
+            p.error('--model and --bag exclude each other (the bag is the model)')
+        try:
+            path = bag_report(args.bag, args.out, args.experiment, args.profile, args.label,
+                              args.skip_periods)
+        except (ValueError, RuntimeError) as exc:
+            print(f'report: {exc}', file=sys.stderr)
+            return 2
+        print(f'wrote {path}')
+        return 0
+    if args.experiment is None or args.model is None:
+        p.error('give --bag, or both --experiment and --model')
     exp, mod = _load(args.experiment), _load(args.model)
     if mod.period is None:
         mod.period, mod.excited = exp.period, exp.excited
