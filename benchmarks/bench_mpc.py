@@ -127,9 +127,17 @@ def main() -> None:
     settings = replace(settings, feedback_budget_ms=math.inf)
     dyn = prediction_dynamics(settings)
     plant_dyn = Dynamics(load_body(default_body_path()))
+    # The other preparation variant (OpenMP on/off) is timed in the same run. Its controller
+    # is built first when it is the OpenMP one: loading the OpenMP library after a serial
+    # controller has run segfaulted here (CasADi 3.8.2 wheel without WITH_OPENMP; not
+    # understood, so avoided rather than hidden).
+    other = replace(settings, prepare_openmp=not settings.prepare_openmp)
+    rti_other = RtiController(other, dyn) if other.prepare_openmp else None
     t0 = time.perf_counter()
     rti = RtiController(settings, dyn)
     build_s = time.perf_counter() - t0
+    if rti_other is None:
+        rti_other = RtiController(other, dyn)
     plant = PlantIntegrator(plant_dyn, IntegratorSettings(DT, 2), compiled=True)
 
     samples = load_profile(args.profile).samples(DT)
@@ -142,8 +150,7 @@ def main() -> None:
              else None)
     xs, us, fb, prep, ipopt_ms, ipopt_du = _rti_loop(rti, plant, d, ipopt, args.ipopt_every)
     # The same loop with the other preparation variant (OpenMP on/off), timings only.
-    other = replace(settings, prepare_openmp=not settings.prepare_openmp)
-    xs_o, _, fb_o, prep_o, _, _ = _rti_loop(RtiController(other, dyn), plant, d, None, 0)
+    xs_o, _, fb_o, prep_o, _, _ = _rti_loop(rti_other, plant, d, None, 0)
     variant = {'prepare_openmp': other.prepare_openmp, 'feedback_ms': _pct(fb_o[1:]),
                'prepare_ms': _pct(prep_o[1:]),
                'total_ms': _pct((np.asarray(fb_o) + np.asarray(prep_o))[1:]),
