@@ -16,7 +16,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config',
-         glob(os.path.join(config_dir, 'stack*.yaml')) + glob(os.path.join(config_dir, 'fit*.yaml')) + glob(os.path.join(config_dir, 'experiments/*.csv'))
+         glob(os.path.join(config_dir, 'stack*.yaml'))
+         + glob(os.path.join(config_dir, 'fit*.yaml'))
          + glob(os.path.join(config_dir, 'foxglove_layout.json'))),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],

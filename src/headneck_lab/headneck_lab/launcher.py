@@ -611,11 +611,16 @@ class Trial:
                                check=False)
             still = [seg for seg in left if os.path.exists(seg)]
             cleaned, left = len(left) - len(still), still
-        # what `fastdds shm clean` keeps is locked by a live participant (shared port
-        # segments of other processes on this machine): in use, not stale
+        # Every node of the trial has exited, so a data segment (one per participant) that is
+        # still there is stale. Port segments (fastrtps_port<N>) are shared by all
+        # participants on the machine (e.g. the caller's own) and stay while one lives.
+        stale = [seg for seg in left if not os.path.basename(seg).startswith('fastrtps_port')]
+        in_use = [seg for seg in left if seg not in stale]
         print(f'  shared memory: {len(ours)} Fast DDS segment(s) used by the nodes, {cleaned} '
-              f'stale cleaned, 0 stale left, {len(left)} still in use by live processes'
-              + (f' {left}' if left else ''))
+              f'stale cleaned, {len(stale)} stale left'
+              + (f' {stale}' if stale else '')
+              + f', {len(in_use)} shared port segment(s) in use by live processes'
+              + (f' {in_use}' if in_use else ''))
 
     def _bag_summary(self) -> None:
         d = self.plan.bag_dir
