@@ -8,7 +8,7 @@ fit:
   parameters: [q_lower_pitch, qd_lower_pitch, qd_upper_pitch, tau_lower_pitch,
                tau_upper_pitch]
   span_decades: 1.5
-  popsize: 12          # scipy differential_evolution: 12 x 6 = 72 individuals
+  popsize: 12          # scipy differential_evolution: 12 x 5 = 60 individuals
   maxiter: 80          # generations
   seed: 1
   tol: 1.0e-6

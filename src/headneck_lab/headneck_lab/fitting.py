@@ -372,7 +372,8 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
     if confirm is None and settings.confirm:
         def confirm(w: MpcWeights, tr: Sequence[Trial]) -> Dict[str, Dict[str, float]]:
             return confirm_nonlinear(w, tr, settings.controller, settings.skip_periods,
-                                     settings.workers)
+                                     settings.workers,
+                                     torque_reference=settings.torque_reference)
     if confirm is not None:
         t0 = time.perf_counter()
         result.vaf_nonlinear = confirm(weights, trials)
@@ -448,21 +449,25 @@ def linear_vafs(obj: FastObjective, theta: np.ndarray, trials: Sequence[Trial]
     return out
 
 
-def _nonlinear_run(args: Tuple[MpcWeights, Trial, str]) -> Dict[str, np.ndarray]:
+def _nonlinear_run(args: Tuple[MpcWeights, Trial, str, Optional[str]]) -> Dict[str, np.ndarray]:
     from headneck_lab.simulator import make_controller, simulate
     from headneck_plant.dynamics import Dynamics
     from headneck_plant.model import default_body_path, load_body
-    weights, trial, kind = args
+    weights, trial, kind, torque_reference = args
     dyn = Dynamics(load_body(default_body_path()))
-    res = simulate(make_controller(kind, dyn, weights), dyn, trial.d)
+    res = simulate(make_controller(kind, dyn, weights, torque_reference=torque_reference), dyn,
+                   trial.d)
     return res.signals
 
 
 def confirm_nonlinear(weights: MpcWeights, trials: Sequence[Trial], controller: str = 'rti',
                       skip_periods: int = 1, workers: int = 2,
-                      executor: Optional[Executor] = None) -> Dict[str, Dict[str, float]]:
-    """VAF (%) per trial and signal of full nonlinear simulations with ``weights``."""
-    items = [(weights, t, controller) for t in trials]
+                      executor: Optional[Executor] = None,
+                      torque_reference: Optional[str] = None
+                      ) -> Dict[str, Dict[str, float]]:
+    """VAF (%) per trial and signal of full nonlinear simulations with ``weights`` and
+    ``torque_reference`` (pass the fit's; None: the controller's default)."""
+    items = [(weights, t, controller, torque_reference) for t in trials]
     own = executor is None and len(items) > 1 and workers > 1
     ex = ProcessPoolExecutor(min(workers, len(items))) if own else executor
     try:
@@ -509,7 +514,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         val = [read_csv(p) for p in args.validate]
         if settings.confirm:
             vv = confirm_nonlinear(res.weights, val, settings.controller,
-                                   settings.skip_periods, settings.workers)
+                                   settings.skip_periods, settings.workers,
+                                   torque_reference=settings.torque_reference)
             lines.append(f'VAF validation (nonlinear): {json.dumps(_round(vv))}')
     write_weights_yaml(res.weights, args.out, 'headneck fit result\n' + '\n'.join(lines))
     print('\n'.join(lines + [f'wrote {args.out}']))

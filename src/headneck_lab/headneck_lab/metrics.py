@@ -90,9 +90,10 @@ def frf(trial: Trial, skip_periods: int = 1, freqs: Optional[np.ndarray] = None)
     start, stop = steady_window(trial, skip_periods)
     p = period_samples(trial)
     fs = trial.rate
-    lines = np.asarray(trial.excited if freqs is None else freqs, dtype=float)
-    if lines is None or lines.size == 0:
+    lines = trial.excited if freqs is None else freqs
+    if lines is None or np.size(lines) == 0:
         raise ValueError(f'trial {trial.name!r}: excited lines unknown')
+    lines = np.asarray(lines, dtype=float)
     u = trial.d[start:stop, 0]
     kw = dict(fs=fs, window='boxcar', nperseg=p, noverlap=0, detrend=False)
     f, puu = signal.welch(u, **kw)

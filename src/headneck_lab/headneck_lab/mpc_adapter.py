@@ -32,15 +32,20 @@ def weight_fields(weights: MpcWeights) -> Dict[str, List[float]]:
 
 
 def default_settings(mpc_config: Optional[Path] = None) -> Any:
-    """MpcSettings from ``mpc_config`` or the installed/dev config mpc.yaml, else defaults."""
-    from headneck_mpc.ocp import load_mpc_settings, MpcSettings
+    """MpcSettings from ``mpc_config`` or the installed/dev config mpc.yaml.
+
+    Raises:
+        FileNotFoundError: the MPC settings file is missing (named).
+    """
+    from headneck_mpc.ocp import load_mpc_settings
     from headneck_plant.resources import config_path
     if mpc_config is not None:
         return load_mpc_settings(mpc_config)
     try:
-        return load_mpc_settings(config_path('mpc.yaml', 'headneck_mpc'))
-    except FileNotFoundError:
-        return MpcSettings()
+        path = config_path('mpc.yaml', 'headneck_mpc')
+    except FileNotFoundError as exc:
+        raise FileNotFoundError(f'MPC settings mpc.yaml (package headneck_mpc): {exc}') from exc
+    return load_mpc_settings(path)
 
 
 def linear_spec(settings: Any, weights: Optional[MpcWeights] = None) -> LinearMpcSpec:
@@ -51,8 +56,10 @@ def linear_spec(settings: Any, weights: Optional[MpcWeights] = None) -> LinearMp
 
 
 def rti_controller(dynamics: Dynamics, weights: Optional[MpcWeights] = None,
-                   mpc_config: Optional[Path] = None) -> Any:
-    """headneck_mpc RtiController with ``weights`` over the settings of ``mpc_config``.
+                   mpc_config: Optional[Path] = None,
+                   torque_reference: Optional[str] = None) -> Any:
+    """headneck_mpc RtiController with ``weights`` (and ``torque_reference`` if given) over
+    the settings of ``mpc_config``.
 
     The controller predicts with ``dynamics`` (pass the MPC's own body if it differs).
     Offline there is no deadline: the feedback time budget is switched off (as the MPC node
@@ -64,6 +71,8 @@ def rti_controller(dynamics: Dynamics, weights: Optional[MpcWeights] = None,
     settings = replace(default_settings(mpc_config), feedback_budget_ms=float('inf'))
     if weights is not None:
         settings = replace(settings, **{k: tuple(v) for k, v in weight_fields(weights).items()})
+    if torque_reference is not None:
+        settings = replace(settings, torque_reference=torque_reference)
     return RtiController(settings, dynamics)
 
 

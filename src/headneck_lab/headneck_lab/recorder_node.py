@@ -29,6 +29,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -120,22 +121,23 @@ class RecorderNode(Node):
             raise ValueError(f'parameter types: {len(types)} entries for {len(topics)} topics '
                              '(give one per topic, "" to discover from the graph)')
         types = types or [''] * len(topics)
+        for name in topics:
+            if not name.startswith('/'):
+                raise ValueError(f'parameter topics: {name!r} is not an absolute topic name')
+        self.ready_topics: List[str] = p['ready_topics']
+        for name in self.ready_topics:
+            if name not in topics:
+                raise ValueError(f'parameter ready_topics: {name!r} is not one of the recorded '
+                                 f'topics {topics}')
         self.writer = bag.BagWriter(self.output, chunk_bytes=p['chunk_bytes'],
                                     compression=p['compression'])
         self.depth = p['depth']
         self.topics: Dict[str, TopicState] = {}
         for i, name in enumerate(topics):
-            if not name.startswith('/'):
-                raise ValueError(f'parameter topics: {name!r} is not an absolute topic name')
             self.topics[name] = TopicState(name)
             given = types[i] or KNOWN_TYPES.get(name, '')
             if given:
                 self._subscribe(self.topics[name], bag.full_type(given))
-        self.ready_topics: List[str] = p['ready_topics']
-        for name in self.ready_topics:
-            if name not in self.topics:
-                raise ValueError(f'parameter ready_topics: {name!r} is not one of the recorded '
-                                 f'topics {topics}')
         self.ready_ns: Optional[int] = None
         self._start_ns = Clock(clock_type=ClockType.STEADY_TIME).now().nanoseconds
         self.queue: Deque[Tuple[TopicState, int, bytes]] = deque()
@@ -340,7 +342,7 @@ def main(args: Optional[List[str]] = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, bag.BagError) as exc:
+    except (ValueError, ParameterException, bag.BagError) as exc:
         print(f'[recorder] error: {exc}', file=sys.stderr, flush=True)
         code = 2
     finally:

@@ -18,7 +18,7 @@ CLI (``simulate``)::
 """
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 import sys
 import time
@@ -173,16 +173,20 @@ def simulate(controller: Controller, dynamics: Dynamics, d: np.ndarray,
 # -- controllers and profiles ---------------------------------------------------------------
 
 def make_controller(kind: str, dynamics: Dynamics, weights: Optional[MpcWeights] = None,
-                    mpc_config: Optional[Path] = None) -> Any:
+                    mpc_config: Optional[Path] = None,
+                    torque_reference: Optional[str] = None) -> Any:
     """Controller ``kind``: 'rti' (headneck_mpc RtiController from ``mpc_config``, default
     mpc.yaml) or 'linear' (the unconstrained linear MPC of :mod:`headneck_lab.linearized`,
-    clipped to +-20 N m, the paper's torque bounds)."""
+    clipped to +-20 N m, the paper's torque bounds). ``torque_reference`` ('gravity' or
+    'zero') overrides the controller's default (LinearMpcSpec's / the MPC settings')."""
     if kind == 'linear':
         spec = LinearMpcSpec() if weights is None else LinearMpcSpec(weights=weights)
+        if torque_reference is not None:
+            spec = replace(spec, torque_reference=torque_reference)
         return LinearMpcController(dynamics, spec, tau_max=20.0)
     if kind == 'rti':
         from headneck_lab.mpc_adapter import rti_controller
-        return rti_controller(dynamics, weights, mpc_config)
+        return rti_controller(dynamics, weights, mpc_config, torque_reference)
     raise ValueError(f'controller must be rti or linear, got {kind!r}')
 
 

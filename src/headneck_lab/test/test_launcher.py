@@ -108,12 +108,11 @@ def test_bad_perturbation_file_names_file_and_line(tmp_path):
 def test_bad_csv_perturbation_names_line(tmp_path):
     bad = tmp_path / 'bad.csv'
     bad.write_text('t,ax,ay,az,alpha_x,alpha_y,alpha_z\n0,0,0,0,0,0,0\n0.005,x,0,0,0,0,0\n')
-    stack = _stack(tmp_path).read_text().replace("source: '${source}'", 'source: csv')
-    (tmp_path / 'stack.yaml').write_text(stack)
-    r = _launch(tmp_path, '--stack', str(tmp_path / 'stack.yaml'), '--profile', str(bad),
+    r = _launch(tmp_path, '--stack', str(_stack(tmp_path)), '--perturbation-csv', str(bad),
                 '--duration', '1', '--bag-dir', str(tmp_path / 'bag'))
-    assert r.returncode != 0
-    assert 'bad.csv' in (r.stdout + r.stderr)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert str(bad) in r.stderr and 'line 3' in r.stderr, r.stderr
+    assert not (tmp_path / 'bag').exists()  # nothing was started
 
 
 def test_shipped_stack_prints_commands(tmp_path):

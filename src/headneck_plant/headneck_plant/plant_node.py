@@ -401,6 +401,9 @@ class PlantNode(Node):
             if not self._advance():
                 return
         elif self.gate is None:
+            # tick 0 on the first callback: the constructor's t0 predates the build and timer
+            dt_ns = self.loop.settings.dt_ns
+            self.loop.rebase(-(-self.get_clock().now().nanoseconds // dt_ns) * dt_ns)
             self.state = 'running'
             self.pub_start.publish(Header(stamp=ns_to_stamp(self.loop.stamp_ns()),
                                           frame_id=TRUNK_FRAME))

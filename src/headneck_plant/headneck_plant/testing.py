@@ -35,9 +35,14 @@ def ros_test_env(extra: Optional[Mapping[str, str]] = None) -> Dict[str, str]:
 def start_node(module: str, args: Sequence[str] = (), env: Optional[Mapping[str, str]] = None,
                log: Optional[Path] = None) -> subprocess.Popen:
     """Start ``python -m module args`` (a node's main) in its own process group."""
-    out = open(log, 'wb') if log is not None else subprocess.DEVNULL
-    return subprocess.Popen([sys.executable, '-m', module, *args], env=dict(env or os.environ),
-                            stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+    if log is None:
+        return subprocess.Popen([sys.executable, '-m', module, *args],
+                                env=dict(env or os.environ), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+    with open(log, 'wb') as out:  # the child has its own copy of the handle
+        return subprocess.Popen([sys.executable, '-m', module, *args],
+                                env=dict(env or os.environ), stdout=out,
+                                stderr=subprocess.STDOUT, start_new_session=True)
 
 
 def ros_args(params: Mapping[str, object] = (), params_file: Optional[Path] = None,

@@ -35,6 +35,7 @@ from rcl_interfaces.msg import (
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -349,7 +350,7 @@ def main(args: Optional[List[str]] = None) -> int:
     try:
         try:
             node = PlayerNode()
-        except (ProfileError, ValueError) as exc:
+        except (ProfileError, ValueError, ParameterException) as exc:
             # Reported on stderr and as the exit code (a bad file or parameter).
             print(f'perturbation_player: error: {exc}', file=sys.stderr, flush=True)
             code = 2
