@@ -30,21 +30,16 @@ counts it, and recovers on the next tick.
 from collections import deque
 from dataclasses import dataclass, field, replace
 import ctypes
-import hashlib
 import math
 import os
 from pathlib import Path
-import shutil
-import subprocess
-import tempfile
 import time
-from typing import Deque, Dict, Optional, Sequence, Tuple
+from typing import Deque, Dict, Optional, Tuple
 
 import casadi as ca
 import numpy as np
 
-from headneck_plant.codegen import (
-    cache_dir, CodegenError, compile_functions, DEFAULT_CFLAGS, load_compiled)
+from headneck_plant.codegen import compile_functions, DEFAULT_CFLAGS, load_compiled
 from headneck_plant.conventions import N_PERTURBATION, N_STATE, STATE_RPY_BASE
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.integrator import rk4
@@ -259,37 +254,6 @@ def patch_hpipm_source(source: str) -> str:
     return f'int {it} = -1;\nint {status} = -1;\n' + source
 
 
-def _compile_source(name: str, function: ca.Function, patch, cflags: Sequence[str],
-                    extra_args: Sequence[str]) -> Path:
-    """Generate C for ``function``, apply ``patch(source) -> source``, compile with the system
-    C compiler into the codegen cache (key: hash of the patched source and flags), return the
-    library path. Same cache and compiler rules as headneck_plant.codegen, which has no hook
-    for a source patch."""
-    compiler = os.environ.get('CC', 'cc')
-    if shutil.which(compiler) is None:
-        raise CodegenError(f'C compiler {compiler!r} not found (install gcc or set CC)')
-    directory = cache_dir()
-    directory.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        gen = ca.CodeGenerator(f'{name}.c', {'with_header': False, 'mex': False})
-        gen.add(function)
-        gen.generate(tmp + os.sep)
-        source = patch(Path(tmp, f'{name}.c').read_text())
-    key = hashlib.sha256('\0'.join([source, compiler, *cflags, *extra_args]).encode())
-    lib = directory / f'{name}_{key.hexdigest()[:16]}.so'
-    if lib.is_file():
-        return lib
-    src = lib.with_suffix('.c')
-    src.write_text(source)
-    tmp_lib = lib.with_suffix(f'.{os.getpid()}.tmp')
-    cmd = [compiler, *cflags, str(src), '-o', str(tmp_lib), *extra_args]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise CodegenError(f'{" ".join(cmd)} failed:\n{proc.stderr[-4000:]}')
-    os.replace(tmp_lib, lib)  # atomic: concurrent builders never load a half-written file
-    return lib
-
-
 def build_compiled(problem: _Problem) -> Tuple[ca.Function, ca.Function, Path]:
     """Generate C for prepare and feedback, compile (cached by source hash), load both;
     also returns the feedback library path (for its exported HPIPM statistics).
@@ -305,8 +269,8 @@ def build_compiled(problem: _Problem) -> Tuple[ca.Function, ca.Function, Path]:
     # Two libraries: QP settings changes do not recompile the (slow to compile) model.
     lib_p = compile_functions('headneck_mpc_prepare', [problem.prepare],
                               cflags=(*DEFAULT_CFLAGS, *omp), extra_args=['-lm', *omp])
-    lib_f = _compile_source('headneck_mpc_feedback', problem.feedback, patch_hpipm_source,
-                            DEFAULT_CFLAGS, extra)
+    lib_f = compile_functions('headneck_mpc_feedback', [problem.feedback],
+                              cflags=DEFAULT_CFLAGS, extra_args=extra, patch=patch_hpipm_source)
     return load_compiled(lib_p, 'mpc_prepare'), load_compiled(lib_f, 'mpc_feedback'), lib_f
 
 

@@ -8,10 +8,11 @@ unchanged one loads in milliseconds.
 import hashlib
 import os
 from pathlib import Path
+import platform
 import shutil
 import subprocess
 import tempfile
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import casadi as ca
 
@@ -34,10 +35,23 @@ def cache_dir() -> Path:
     return Path(base) / 'headneck'
 
 
+def _cpu_tag() -> str:
+    """Machine type and CPU model (Linux /proc/cpuinfo; elsewhere the platform's words)."""
+    model = platform.processor()
+    try:
+        with open('/proc/cpuinfo') as f:
+            model = next((ln.split(':', 1)[1].strip() for ln in f
+                          if ln.startswith('model name')), model)
+    except OSError:
+        pass  # no /proc (not Linux): platform.processor() stays the tag
+    return f'{platform.machine()} {model}'
+
+
 def compile_functions(name: str, functions: Sequence[ca.Function],
                       cflags: Sequence[str] = DEFAULT_CFLAGS,
                       extra_args: Sequence[str] = (), compiler: Optional[str] = None,
-                      directory: Optional[Path] = None) -> Path:
+                      directory: Optional[Path] = None,
+                      patch: Optional[Callable[[str], str]] = None) -> Path:
     """Generate one C file holding ``functions``, compile it to a shared library, return its path.
 
     Args:
@@ -47,6 +61,8 @@ def compile_functions(name: str, functions: Sequence[ca.Function],
         extra_args: appended after the source (include dirs, libraries to link).
         compiler: C compiler; default $CC or ``cc``.
         directory: cache directory (default :func:`cache_dir`).
+        patch: optional ``patch(source) -> source`` applied to the generated C before it is
+            hashed and compiled (e.g. completing a solver's generated options).
     """
     compiler = compiler or os.environ.get('CC', 'cc')
     if shutil.which(compiler) is None:
@@ -59,18 +75,29 @@ def compile_functions(name: str, functions: Sequence[ca.Function],
             gen.add(f)
         gen.generate(tmp + os.sep)
         source = Path(tmp, f'{name}.c').read_text()
-    key = hashlib.sha256('\0'.join([source, compiler, *cflags, *extra_args]).encode())
+    if patch is not None:
+        source = patch(source)
+    # -march=native code is only valid on this kind of CPU: the CPU model is in the key.
+    parts = [source, compiler, _cpu_tag(), *cflags, *extra_args]
+    key = hashlib.sha256('\0'.join(parts).encode())
     lib = directory / f'{name}_{key.hexdigest()[:16]}.so'
     if lib.is_file():
         return lib
     src = directory / f'{name}_{key.hexdigest()[:16]}.c'
-    src.write_text(source)
+    tmp_src = src.with_suffix(f'.{os.getpid()}.c')   # per process: no half-written source
+    tmp_src.write_text(source)
     tmp_lib = lib.with_suffix(f'.{os.getpid()}.tmp')
-    cmd = [compiler, *cflags, str(src), '-o', str(tmp_lib), *extra_args]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise CodegenError(f'{" ".join(cmd)} failed:\n{proc.stderr[-4000:]}')
-    os.replace(tmp_lib, lib)  # atomic: concurrent builders never load a half-written file
+    cmd = [compiler, *cflags, str(tmp_src), '-o', str(tmp_lib), *extra_args]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise CodegenError(f'{" ".join(cmd)} failed:\n{proc.stderr[-4000:]}')
+        os.replace(tmp_lib, lib)  # atomic: concurrent builders never load a half-written file
+        os.replace(tmp_src, src)  # kept beside the library for inspection
+    finally:
+        for leftover in (tmp_lib, tmp_src):
+            if leftover.exists():
+                leftover.unlink()
     return lib
 
 
