@@ -243,4 +243,10 @@ def test_mpc_node_answers_the_realtime_plant(env, offline, tmp_path: Path):
         assert len(msg.effort) == 6 and not msg.position and not msg.velocity
     diag = probe.diags[-1]
     assert diag['clock'] == 'realtime'
-    assert int(diag['fallback_shifted']) == 0 and int(diag['fallback_zero']) == 0
+    # No non-finite solution. Fallbacks are allowed here but each needs a counted cause: a
+    # feedback phase over its time budget (host stalls on a loaded 2-core machine, seen in
+    # CI) or an infeasible QP after late commands let the state pass a state bound (the
+    # controller then relaxes the state bounds by design, solver.py).
+    assert int(diag['nonfinite']) == 0, diag
+    assert (int(diag['fallback_shifted']) + int(diag['fallback_zero'])
+            <= int(diag['budget_overruns']) + int(diag['qp_failures'])), diag

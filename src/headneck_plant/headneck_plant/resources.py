@@ -27,6 +27,8 @@ def config_path(name: str, package: str = 'headneck_plant') -> Path:
         raise FileNotFoundError(
             f'package {package!r} is not on AMENT_PREFIX_PATH; build the workspace and '
             'source install/setup.sh') from exc
+    except ValueError as exc:  # ament_index: not a valid package name
+        raise FileNotFoundError(f'{package!r}: not a package name ({exc})') from exc
     path = share / 'config' / name
     if not path.is_file():
         raise FileNotFoundError(f'{path}: not installed (is it listed in setup.py data_files?)')
