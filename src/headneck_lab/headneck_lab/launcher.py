@@ -527,8 +527,10 @@ class Trial:
                 if p.key in reported:
                     continue
                 reported.add(p.key)
-                if p.key == plant and p.popen.returncode == 0 and t >= 0.9 * total:
-                    return EXIT_OK  # the plant ended the trial at end_time
+                if p.key == plant and p.popen.returncode == 0:
+                    # the plant exits 0 only at its end_time: the trial is complete, even if
+                    # this process has not seen the last /clock yet (short lockstep trials)
+                    return EXIT_OK
                 self.failures.append(f'{p.key} died (exit code {p.popen.returncode}) at '
                                      f't = {t:.2f} s')
                 print(f'[trial] {p.key} died (exit code {p.popen.returncode}) at t = {t:.2f} s'
