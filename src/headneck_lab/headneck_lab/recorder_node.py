@@ -39,6 +39,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from std_msgs.msg import Header
 
 from headneck_lab import bag
+from headneck_plant.node_common import DIAGNOSTICS_QOS
 
 KNOWN_TYPES = {
     '/trunk/accel': 'geometry_msgs/msg/AccelStamped',
@@ -62,11 +63,6 @@ RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         durability=DurabilityPolicy.VOLATILE)
 """Recording: reliable so nothing is lost; depth 1000 = 5 s of a 200 Hz topic of slack for the
 write timer (our choice); volatile matches the data publishers (docs/interfaces.md QoS)."""
-
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
-"""1 Hz status, as the other nodes publish it (docs/interfaces.md QoS)."""
 
 READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.RELIABLE,

@@ -38,7 +38,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterType
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
@@ -54,7 +54,7 @@ from headneck_plant.model import BodyConfigError
 from headneck_plant.node_common import (
     DATA_QOS, diagnostic_array, diagnostic_status, DIAGNOSTICS_QOS, finite_vector,
     joint_state_arrays, joint_state_message, level_for, MessageError, ns_to_stamp,
-    stamp_to_ns, trunk_state_from_odometry)
+    parameter_descriptor, stamp_to_ns, trunk_state_from_odometry)
 from headneck_plant.resources import config_path
 from headneck_mpc.ocp import load_mpc_settings, MpcConfigError, prediction_dynamics
 from headneck_mpc.solver import ConvergedController, RtiController, SolverBuildError
@@ -78,16 +78,6 @@ PREDICTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                             reliability=ReliabilityPolicy.BEST_EFFORT,
                             durability=DurabilityPolicy.VOLATILE)
 """Predicted trajectory: for plots only, only the newest matters, never slows the tick."""
-
-
-def _descriptor(description: str, ptype: int, read_only: bool = True,
-                fmin: Optional[float] = None, fmax: Optional[float] = None
-                ) -> ParameterDescriptor:
-    desc = ParameterDescriptor(description=description, type=ptype, read_only=read_only)
-    if fmin is not None:
-        desc.floating_point_range = [FloatingPointRange(from_value=fmin, to_value=fmax,
-                                                        step=0.0)]
-    return desc
 
 
 class MpcNode(Node):
@@ -147,22 +137,23 @@ class MpcNode(Node):
         s, d, b = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
                    ParameterType.PARAMETER_BOOL)
         p = self.declare_parameter
-        self.config_file = p('config_file', '', _descriptor(
+        self.config_file = p('config_file', '', parameter_descriptor(
             'MPC settings YAML (section mpc:, see config/mpc.yaml); empty = the installed '
             'mpc.yaml of headneck_mpc', s)).value
-        self.mode = p('mode', 'rti', _descriptor(
+        self.mode = p('mode', 'rti', parameter_descriptor(
             'rti (real-time iteration, the real-time controller) or converged (SQP to '
             'tolerance each tick; validation only, not real time)', s)).value
-        self.perturbation_max_age = p('perturbation_max_age', 0.05, _descriptor(
+        self.perturbation_max_age = p('perturbation_max_age', 0.05, parameter_descriptor(
             's, realtime: a perturbation older than the state by more than this is stale (our '
             'choice: 10 ticks, as the plant)', d, fmin=1e-4, fmax=10.0)).value
-        self.diagnostics_rate = p('diagnostics_rate', 1.0, _descriptor(
+        self.diagnostics_rate = p('diagnostics_rate', 1.0, parameter_descriptor(
             'Hz, /diagnostics rate (steady clock)', d, fmin=0.01, fmax=100.0)).value
-        self.publish_prediction = p('publish_prediction', False, _descriptor(
+        self.publish_prediction = p('publish_prediction', False, parameter_descriptor(
             'publish the predicted trajectory (JointTrajectory) every tick', b)).value
 
         def topic(key: str, default: str) -> str:
-            name = p(key, default, _descriptor(f'topic name (default {default})', s)).value
+            name = p(key, default,
+                     parameter_descriptor(f'topic name (default {default})', s)).value
             if not name:
                 raise ValueError(f'parameter {key}: empty topic name')
             return name

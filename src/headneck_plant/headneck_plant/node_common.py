@@ -11,6 +11,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
@@ -35,6 +36,20 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 """1 Hz status: reliable like the ROS diagnostics aggregator expects; depth 10 = 10 s."""
 
 NS_PER_S = 1_000_000_000
+
+
+def parameter_descriptor(description: str, ptype: int, read_only: bool = True,
+                         fmin: Optional[float] = None, fmax: Optional[float] = None,
+                         imin: Optional[int] = None, imax: Optional[int] = None
+                         ) -> ParameterDescriptor:
+    """A ParameterDescriptor with type, description, read-only flag and optional range."""
+    desc = ParameterDescriptor(description=description, type=ptype, read_only=read_only)
+    if fmin is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=fmin, to_value=fmax,
+                                                        step=0.0)]
+    if imin is not None:
+        desc.integer_range = [IntegerRange(from_value=imin, to_value=imax, step=1)]
+    return desc
 
 
 def stamp_to_ns(stamp: Time) -> int:

@@ -51,7 +51,7 @@ from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import (
-    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType)
+    ParameterType)
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -70,7 +70,8 @@ from headneck_plant.integrator import IntegratorSettings
 from headneck_plant.model import BodyConfigError, load_body
 from headneck_plant.node_common import (
     CLOCK_QOS, DATA_QOS, diagnostic_array, diagnostic_status, DIAGNOSTICS_QOS,
-    joint_state_message, level_for, ns_to_stamp, stamp_to_ns, trunk_odometry_message)
+    joint_state_message, level_for, ns_to_stamp, parameter_descriptor, stamp_to_ns,
+    trunk_odometry_message)
 from headneck_plant.plant import (
     COMMAND, INPUT_KINDS, PERTURBATION, PlantLimitError, PlantLoop, PlantSettings,
     REJECT_REASONS, reorder_joints, StartGate, TickStats)
@@ -106,18 +107,6 @@ THROTTLE = 1.0
 EXIT_OK = 0
 EXIT_LIMIT = 1
 EXIT_CONFIG = 2
-
-
-def _descriptor(description: str, ptype: int, read_only: bool = True,
-                fmin: Optional[float] = None, fmax: Optional[float] = None,
-                imin: Optional[int] = None, imax: Optional[int] = None) -> ParameterDescriptor:
-    desc = ParameterDescriptor(description=description, type=ptype, read_only=read_only)
-    if fmin is not None:
-        desc.floating_point_range = [FloatingPointRange(from_value=fmin, to_value=fmax,
-                                                        step=0.0)]
-    if imin is not None:
-        desc.integer_range = [IntegerRange(from_value=imin, to_value=imax, step=1)]
-    return desc
 
 
 class PlantNode(Node):
@@ -210,73 +199,75 @@ class PlantNode(Node):
         s, d, i, b = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
                       ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_BOOL)
         p = self.declare_parameter
-        self.body_file = p('body_file', '', _descriptor(
+        self.body_file = p('body_file', '', parameter_descriptor(
             f'body YAML file; empty = the installed {DEFAULT_BODY} '
             '(headneck_plant.resources.config_path)', s)).value
-        self.dt = p('dt', 0.005, _descriptor(
+        self.dt = p('dt', 0.005, parameter_descriptor(
             's, tick length (paper: 0.005); a whole number of ns', d, fmin=1e-4, fmax=0.1)).value
-        self.substeps = p('substeps', 2, _descriptor(
+        self.substeps = p('substeps', 2, parameter_descriptor(
             'RK4 steps per tick', i, imin=1, imax=100)).value
-        self.mode = p('mode', 'realtime', _descriptor(
+        self.mode = p('mode', 'realtime', parameter_descriptor(
             'realtime (200 Hz wall timer) or lockstep (publishes /clock, waits for u_k, d_k)',
             s)).value
-        self.end_time = p('end_time', 0.0, _descriptor(
+        self.end_time = p('end_time', 0.0, parameter_descriptor(
             's of plant time after which the node logs a summary and exits 0; 0 = forever', d,
             fmin=0.0, fmax=1e7)).value
-        self.q0 = list(p('q0', [0.0] * N_Q, _descriptor(
+        self.q0 = list(p('q0', [0.0] * N_Q, parameter_descriptor(
             'rad, initial joint angles in JOINT_NAMES order (rates start at 0)',
             ParameterType.PARAMETER_DOUBLE_ARRAY)).value)
-        self.max_torque = p('max_torque', 100.0, _descriptor(
+        self.max_torque = p('max_torque', 100.0, parameter_descriptor(
             'N m, per joint: larger commands are rejected (our choice, far above the MPC '
             'bounds of +-20 N m)', d, fmin=1e-3, fmax=1e6)).value
-        self.max_linear_accel = p('max_linear_accel', 50.0, _descriptor(
+        self.max_linear_accel = p('max_linear_accel', 50.0, parameter_descriptor(
             'm/s^2, |a| above it is rejected (our choice, 5 g)', d, fmin=1e-3, fmax=1e6)).value
-        self.max_angular_accel = p('max_angular_accel', 100.0, _descriptor(
+        self.max_angular_accel = p('max_angular_accel', 100.0, parameter_descriptor(
             'rad/s^2, |alpha| above it is rejected (our choice)', d, fmin=1e-3,
             fmax=1e6)).value
-        self.perturbation_max_age = p('perturbation_max_age', 0.05, _descriptor(
+        self.perturbation_max_age = p('perturbation_max_age', 0.05, parameter_descriptor(
             's, realtime: a perturbation older than t_k minus this is stale (our choice: 10 '
             'ticks)', d, fmin=1e-4, fmax=10.0)).value
-        self.require_perturbation = p('require_perturbation', True, _descriptor(
+        self.require_perturbation = p('require_perturbation', True, parameter_descriptor(
             'lockstep: wait for d_k as well (false: run without a player, d = latest or 0); '
             'realtime: count perturbation misses', b)).value
-        self.backend = p('backend', 'auto', _descriptor(
+        self.backend = p('backend', 'auto', parameter_descriptor(
             'plant step: compiled (C, bit-identical to the SX step, ~25x faster), casadi (SX '
             'virtual machine) or auto (compiled, casadi if no C compiler)', s)).value
-        self.marker_rate = p('marker_rate', 30.0, _descriptor(
+        self.marker_rate = p('marker_rate', 30.0, parameter_descriptor(
             'Hz, marker publication rate (rounded to a whole number of ticks); 0 = off', d,
             fmin=0.0, fmax=1000.0)).value
-        self.diagnostics_rate = p('diagnostics_rate', 1.0, _descriptor(
+        self.diagnostics_rate = p('diagnostics_rate', 1.0, parameter_descriptor(
             'Hz, /diagnostics rate (steady clock)', d, fmin=0.01, fmax=100.0)).value
-        self.lockstep_resend_period = p('lockstep_resend_period', 1.0, _descriptor(
+        self.lockstep_resend_period = p('lockstep_resend_period', 1.0, parameter_descriptor(
             's (steady clock), lockstep: publish the current tick again after this long '
             'without progress', d, fmin=0.01, fmax=60.0)).value
-        self.command_max_age = p('command_max_age', 0.010, _descriptor(
+        self.command_max_age = p('command_max_age', 0.010, parameter_descriptor(
             's, realtime: a late command up to this much older than t_k is still held as the '
             'latest command (applied from the next tick; the missed tick counts as a deadline '
             'miss); 0 = only u_k (our choice 0.010 = 2 ticks)', d, fmin=0.0,
             fmax=10.0)).value
-        self.start_gate = p('start_gate', True, _descriptor(
+        self.start_gate = p('start_gate', True, parameter_descriptor(
             'realtime: hold x_0 (re-published each period) until the first command answers '
             'it, then start the clock (false: integrate from the first tick, zero torque '
             'until a command arrives)', b)).value
-        self.wait_for_subscribers = p('wait_for_subscribers', 1, _descriptor(
+        self.wait_for_subscribers = p('wait_for_subscribers', 1, parameter_descriptor(
             'start (lockstep tick 0, real-time start gate) only once the joint state and odom '
             'publishers each have this many matched subscriptions (DDS matching, not the '
             'graph; stack.yaml: the MPC and the recorder)', i, imin=0, imax=100)).value
-        self.wait_for_recorder = p('wait_for_recorder', False, _descriptor(
+        self.wait_for_recorder = p('wait_for_recorder', False, parameter_descriptor(
             'start only after the recorder has matched every recorded per-tick topic (its '
             'latched recorder_ready_topic), so tick 0 is in the bag', b)).value
         self.recorder_ready_topic = p('recorder_ready_topic', '/headneck/recorder_ready',
-                                      _descriptor('latched std_msgs/Header the recorder '
-                                                  'publishes once matched', s)).value
-        self.perturbation_lookahead = p('perturbation_lookahead', 10, _descriptor(
+                                      parameter_descriptor(
+                                          'latched std_msgs/Header the recorder publishes once '
+                                          'matched', s)).value
+        self.perturbation_lookahead = p('perturbation_lookahead', 10, parameter_descriptor(
             'lockstep: perturbations stamped up to this many ticks after t_k are kept for '
             'their tick (the player sends d_{k+1} early; our choice 10 = the data QoS depth)',
             i, imin=0, imax=1000)).value
 
         def topic(key: str, default: str) -> str:
-            name = p(key, default, _descriptor(f'topic name (default {default})', s)).value
+            name = p(key, default,
+                     parameter_descriptor(f'topic name (default {default})', s)).value
             if not name:
                 raise ValueError(f'parameter {key}: empty topic name')
             return name
