@@ -54,7 +54,7 @@ from headneck_plant.model import BodyConfigError
 from headneck_plant.node_common import (
     DATA_QOS, diagnostic_array, diagnostic_status, DIAGNOSTICS_QOS, finite_vector,
     joint_state_arrays, joint_state_message, level_for, MessageError, ns_to_stamp,
-    parameter_descriptor, stamp_to_ns, trunk_state_from_odometry)
+    declare_topic, parameter_descriptor, stamp_to_ns, trunk_state_from_odometry)
 from headneck_plant.resources import config_path
 from headneck_mpc.ocp import load_mpc_settings, MpcConfigError, prediction_dynamics
 from headneck_mpc.solver import ConvergedController, RtiController, SolverBuildError
@@ -152,11 +152,7 @@ class MpcNode(Node):
             'publish the predicted trajectory (JointTrajectory) every tick', b)).value
 
         def topic(key: str, default: str) -> str:
-            name = p(key, default,
-                     parameter_descriptor(f'topic name (default {default})', s)).value
-            if not name:
-                raise ValueError(f'parameter {key}: empty topic name')
-            return name
+            return declare_topic(self, key, default)
 
         self.joint_states_topic = topic('joint_states_topic', '/headneck/joint_states')
         self.odom_topic = topic('odom_topic', '/trunk/odom')

@@ -16,10 +16,8 @@ from typing import Callable, Optional, Sequence
 
 import casadi as ca
 
-DEFAULT_CFLAGS = ('-O3', '-march=native', '-fPIC', '-shared', '-Wl,-Bsymbolic')
-"""-O3 -march=native as measured fastest in ../shared/docs/numerics-measured.md.
--Wl,-Bsymbolic binds each library's calls to its own functions: generated libraries export
-the same names (two variants of one controller in one process)."""
+DEFAULT_CFLAGS = ('-O3', '-march=native', '-fPIC', '-shared')
+"""-O3 -march=native as measured fastest in ../shared/docs/numerics-measured.md."""
 
 
 class CodegenError(RuntimeError):

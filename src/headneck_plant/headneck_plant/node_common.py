@@ -11,7 +11,8 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
@@ -50,6 +51,15 @@ def parameter_descriptor(description: str, ptype: int, read_only: bool = True,
     if imin is not None:
         desc.integer_range = [IntegerRange(from_value=imin, to_value=imax, step=1)]
     return desc
+
+
+def declare_topic(node, key: str, default: str) -> str:
+    """Declare the read-only string parameter ``key`` holding a topic name; reject empty."""
+    name = node.declare_parameter(key, default, parameter_descriptor(
+        f'topic name (default {default})', ParameterType.PARAMETER_STRING)).value
+    if not name:
+        raise ValueError(f'parameter {key}: empty topic name')
+    return name
 
 
 def stamp_to_ns(stamp: Time) -> int:

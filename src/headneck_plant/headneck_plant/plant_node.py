@@ -70,7 +70,7 @@ from headneck_plant.integrator import IntegratorSettings
 from headneck_plant.model import BodyConfigError, load_body
 from headneck_plant.node_common import (
     CLOCK_QOS, DATA_QOS, diagnostic_array, diagnostic_status, DIAGNOSTICS_QOS,
-    joint_state_message, level_for, ns_to_stamp, parameter_descriptor, stamp_to_ns,
+    declare_topic, joint_state_message, level_for, ns_to_stamp, parameter_descriptor, stamp_to_ns,
     trunk_odometry_message)
 from headneck_plant.plant import (
     COMMAND, INPUT_KINDS, PERTURBATION, PlantLimitError, PlantLoop, PlantSettings,
@@ -266,11 +266,7 @@ class PlantNode(Node):
             i, imin=0, imax=1000)).value
 
         def topic(key: str, default: str) -> str:
-            name = p(key, default,
-                     parameter_descriptor(f'topic name (default {default})', s)).value
-            if not name:
-                raise ValueError(f'parameter {key}: empty topic name')
-            return name
+            return declare_topic(self, key, default)
 
         self.joint_states_topic = topic('joint_states_topic', '/headneck/joint_states')
         self.odom_topic = topic('odom_topic', '/trunk/odom')
