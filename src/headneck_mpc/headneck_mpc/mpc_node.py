@@ -17,11 +17,12 @@ Tick: a state is complete when its joint state and odometry with the same stamp 
 answered once a perturbation is held: in lockstep (``use_sim_time`` true) exactly the sample
 with the same stamp; in real time the newest sample not newer than the state and not older
 than ``perturbation_max_age``. Subscription callbacks validate (finite, in range, in order) and
-store, then trigger a guard condition; its callback solves, publishes, then runs the
-preparation phase (outside the feedback latency). A state repeated with an already answered
-stamp (the lockstep plant re-sends a tick after a lost message) gets the same command again,
-without a new solve. In real time, when several complete states wait, only the newest is
-answered (the older ones are counted as skipped).
+store; the callback that completes a state's inputs then runs the tick, which solves, publishes,
+then runs the preparation phase (outside the feedback latency). No guard condition: the
+EventsExecutor (the default ``executor``) has none, and a direct call saves a wake-up. A
+state repeated with an already answered stamp (the lockstep plant re-sends a tick after a lost
+message) gets the same command again, without a new solve. In real time, when several
+complete states wait, only the newest is answered (the older ones are counted as skipped).
 
 Everything expensive (model, code generation, compilation, loading) happens in the
 constructor. A bad parameter or settings file: error log and exit code 2.
@@ -42,7 +43,7 @@ from rcl_interfaces.msg import ParameterType
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -52,9 +53,10 @@ from headneck_plant.codegen import CodegenError
 from headneck_plant.conventions import JOINT_NAMES, N_Q, N_STATE, TRUNK_FRAME
 from headneck_plant.model import BodyConfigError
 from headneck_plant.node_common import (
-    DATA_QOS, diagnostic_array, diagnostic_status, DIAGNOSTICS_QOS, finite_vector,
-    joint_state_arrays, joint_state_message, level_for, MessageError, ns_to_stamp,
-    declare_topic, parameter_descriptor, stamp_to_ns, trunk_state_from_odometry)
+    DATA_QOS, declare_executor, declare_topic, diagnostic_array, diagnostic_status,
+    DIAGNOSTICS_QOS, finite_vector, joint_state_arrays, joint_state_message, level_for,
+    make_executor, MessageError, ns_to_stamp, parameter_descriptor, prepare_for_ticks,
+    PUBLISHER_QOS, stamp_to_ns, trunk_state_from_odometry)
 from headneck_plant.resources import config_path
 from headneck_mpc.ocp import load_mpc_settings, MpcConfigError, prediction_dynamics
 from headneck_mpc.solver import ConvergedController, RtiController, SolverBuildError
@@ -64,6 +66,10 @@ MODES = ('rti', 'converged')
 EXIT_CONFIG = 2
 SPIN_TIMEOUT = 0.1
 """s, executor spin_once timeout (only bounds how fast Ctrl-C is noticed)."""
+DIAG_IDLE_NS = 100_000_000
+"""ns, our choice (20 ticks): without an answer for this long the node is idle and publishes
+its diagnostics from the timer; otherwise after the next answer, outside the feedback path
+(building them takes ~1 ms, which inside the 5 ms round trip cost deadline misses)."""
 PENDING_KEPT = 50
 """States/perturbations kept while waiting for their partners (ours: 0.25 s of ticks)."""
 
@@ -114,19 +120,22 @@ class MpcNode(Node):
         self._reject_loggers: Dict[str, object] = {}
         self._diag_marks = (0, 0)
 
-        self.pub_cmd = self.create_publisher(JointState, self.torque_cmd_topic, DATA_QOS)
+        self.pub_cmd = self.create_publisher(JointState, self.torque_cmd_topic,
+                                             PUBLISHER_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self.pub_pred = (self.create_publisher(JointTrajectory, self.prediction_topic,
                                                PREDICTION_QOS)
                          if self.publish_prediction else None)
-        self._guard = self.create_guard_condition(self._on_tick)
         state_qos = DATA_QOS if self.lockstep else REALTIME_STATE_QOS
         self.create_subscription(JointState, self.joint_states_topic, self._on_joint_state,
                                  state_qos)
         self.create_subscription(Odometry, self.odom_topic, self._on_odom, state_qos)
         self.create_subscription(AccelStamped, self.perturbation_topic, self._on_accel,
                                  DATA_QOS)
-        self.create_timer(1.0 / self.diagnostics_rate, self._on_diagnostics, clock=self.steady)
+        self._diag_due = False
+        self._last_answer_ns = -DIAG_IDLE_NS
+        self.create_timer(1.0 / self.diagnostics_rate, self._on_diagnostics_timer,
+                          clock=self.steady)
         self.get_logger().info(
             f'mpc {self.mode} ({"lockstep" if self.lockstep else "realtime"}): settings {cfg}, '
             f'body {self.settings.body_file}, N {self.settings.horizon}, dt {self.settings.dt} s')
@@ -140,6 +149,7 @@ class MpcNode(Node):
         self.config_file = p('config_file', '', parameter_descriptor(
             'MPC settings YAML (section mpc:, see config/mpc.yaml); empty = the installed '
             'mpc.yaml of headneck_mpc', s)).value
+        self.executor_kind = declare_executor(self)
         self.mode = p('mode', 'rti', parameter_descriptor(
             'rti (real-time iteration, the real-time controller) or converged (SQP to '
             'tolerance each tick; validation only, not real time)', s)).value
@@ -230,13 +240,12 @@ class MpcNode(Node):
             self._trigger_if_ready(next(reversed(self._joint)))
 
     def _trigger_if_ready(self, stamp: int) -> None:
-        """Wake the tick only when state ``stamp`` can be answered: one executor round trip
-        per tick instead of one per message (rclpy's wait-set rebuild costs ~0.1-0.3 ms
-        each, enough to make the node fall behind at 200 Hz on a loaded machine)."""
+        """Run the tick only when state ``stamp`` can be answered (one tick per state, not
+        one per message)."""
         if stamp in self._joint and stamp in self._trunk and (
                 self._perturbation_for(stamp, count=False) is not None
                 or (self._last_answered is not None and stamp == self._last_answered[0])):
-            self._guard.trigger()
+            self._tick()
 
     # -- the tick -------------------------------------------------------------------------------
 
@@ -256,7 +265,7 @@ class MpcNode(Node):
             return None
         return self._accel[best]
 
-    def _on_tick(self) -> None:
+    def _tick(self) -> None:
         complete = [s for s in self._joint if s in self._trunk]
         if not complete:
             return
@@ -292,6 +301,10 @@ class MpcNode(Node):
             del self._accel[s]
         if self.pub_pred is not None:
             self.pub_pred.publish(self._prediction(stamp))
+        self._last_answer_ns = self.steady.now().nanoseconds
+        if self._diag_due:
+            self._diag_due = False
+            self._on_diagnostics()
 
     def _prediction(self, stamp: int) -> JointTrajectory:
         msg = JointTrajectory()
@@ -314,6 +327,14 @@ class MpcNode(Node):
         return msg
 
     # -- diagnostics ----------------------------------------------------------------------------
+
+    def _on_diagnostics_timer(self) -> None:
+        """Diagnostics are due: published right after the next answer (its preparation done,
+        the slack before the next state), or now if no state is being answered."""
+        if self.steady.now().nanoseconds - self._last_answer_ns >= DIAG_IDLE_NS:
+            self._on_diagnostics()
+        else:
+            self._diag_due = True
 
     def _on_diagnostics(self) -> None:
         st = self.controller.stats
@@ -345,7 +366,8 @@ def main(args: Optional[List[str]] = None) -> None:
             rclpy.logging.get_logger(NODE_NAME).error(f'configuration error: {exc}')
             code = EXIT_CONFIG
         if node is not None:
-            executor = SingleThreadedExecutor()
+            prepare_for_ticks()
+            executor = make_executor(node.executor_kind)
             executor.add_node(node)
             while rclpy.ok():
                 executor.spin_once(timeout_sec=SPIN_TIMEOUT)

@@ -4,6 +4,7 @@ Only message conversion and wiring live here; no dynamics. The player package st
 does not import this module.
 """
 
+import gc
 import math
 from typing import Dict, Mapping, Optional, Sequence, Tuple
 
@@ -13,6 +14,8 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType)
+from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
@@ -25,6 +28,16 @@ DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       durability=DurabilityPolicy.VOLATILE)
 """Per-tick data (states, commands, perturbations): a lost sample is a wrong trial, so reliable;
 depth 10 = 50 ms of slack for a slow subscriber; volatile because stale ticks are useless."""
+
+PUBLISHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
+"""Writers of per-tick data and /clock: as DATA_QOS, but a 1000-sample (5 s) writer history.
+A reliable Fast DDS writer whose history is full of samples some reader has not acknowledged
+yet blocks in publish() (up to its max_blocking_time, 100 ms, per sample); with depth 10 a
+recorder acknowledging late (low priority, or a datagram repaired after a heartbeat) stalled
+the plant's publish twice for 335 ms in a real-time trial and the head fell. Readers keep
+their own depth (the MPC's real-time state queue is 1 deep)."""
 
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
@@ -51,6 +64,50 @@ def parameter_descriptor(description: str, ptype: int, read_only: bool = True,
     if imin is not None:
         desc.integer_range = [IntegerRange(from_value=imin, to_value=imax, step=1)]
     return desc
+
+
+EXECUTORS = ('events', 'single')
+"""Executor kinds of the ``executor`` parameter. ``events``: rclpy.experimental.EventsExecutor
+(rclpy >= 7.1 on Jazzy; a C++ event queue, no wait-set rebuild per callback); measured on the
+2-core machine, 15 s real-time trial with recording: deadline misses 23.6 % with
+SingleThreadedExecutor, 0.2 % with it (README "Real time"). It supports timers and
+subscriptions but not guard conditions, so no node here uses guard conditions. ``single``:
+SingleThreadedExecutor, the fallback."""
+
+
+def declare_executor(node) -> str:
+    """Declare the read-only ``executor`` parameter (one of EXECUTORS, default events)."""
+    kind = node.declare_parameter('executor', EXECUTORS[0], parameter_descriptor(
+        'executor spinning this node: events (rclpy.experimental.EventsExecutor, low '
+        'per-callback overhead) | single (SingleThreadedExecutor)',
+        ParameterType.PARAMETER_STRING)).value
+    if kind not in EXECUTORS:
+        raise ValueError(f'parameter executor: {kind!r}, expected one of {EXECUTORS}')
+    return kind
+
+
+def make_executor(kind: str) -> Executor:
+    """An executor of kind ``kind`` (see EXECUTORS) on the default context."""
+    if kind == 'events':
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def prepare_for_ticks() -> None:
+    """Call once the node is built, before spinning: nothing slow on first use inside a tick.
+
+    - Warms numpy's lazily built paths the statistics use: the first ``np.percentile`` of a
+      process takes 8 ms here (0.15 ms afterwards), longer than a 5 ms tick.
+    - ``gc.freeze()``: every object made at start-up (CasADi functions, compiled code, numpy
+      buffers) moves to the permanent generation, so a full cyclic-GC collection no longer
+      scans them inside a tick. Measured in the MPC process with its controller built: a
+      generation-2 collection 5.5 ms -> 0.0 ms.
+    """
+    probe = np.linspace(0.0, 1.0, 8)
+    np.percentile(probe, [50.0, 99.0])
+    np.median(probe)
+    np.searchsorted(np.cumsum(probe), 0.5)
+    gc.freeze()
 
 
 def declare_topic(node, key: str, default: str) -> str:

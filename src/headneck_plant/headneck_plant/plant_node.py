@@ -27,8 +27,9 @@ Modes:
   head's CoM is anterior of the joints) and the head falls past a limit within ~0.25 s.
 - ``lockstep``: t_k = k dt. The node publishes x_k (joint state, odom first: the MPC's inputs),
   /clock t_k, head pose/twist, and advances once u_k and d_k (stamps t_k) are held:
-  subscription callbacks only validate and store, then trigger a guard condition whose callback
-  ticks. Perturbations up to ``perturbation_lookahead`` ticks ahead are kept for their tick (the
+  subscription callbacks validate and store; the callback that completes u_k and d_k then runs
+  the tick (no guard condition: the EventsExecutor has none, and it saves a wake-up).
+  Perturbations up to ``perturbation_lookahead`` ticks ahead are kept for their tick (the
   player publishes d_{k+1} on /clock t_k). Tick 0 is published once the command (and
   perturbation) publishers and a state subscriber are matched; a tick that makes no progress
   for ``lockstep_resend_period`` is published again (same stamp) in case a first message was
@@ -56,7 +57,7 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -69,11 +70,12 @@ from headneck_plant.conventions import N_Q, N_STATE, TRUNK_FRAME, WORLD_FRAME
 from headneck_plant.integrator import IntegratorSettings
 from headneck_plant.model import BodyConfigError, load_body
 from headneck_plant.node_common import (
-    CLOCK_QOS, DATA_QOS, diagnostic_array, diagnostic_status, DIAGNOSTICS_QOS,
-    declare_topic, joint_state_message, level_for, ns_to_stamp, parameter_descriptor, stamp_to_ns,
+    DATA_QOS, declare_executor, declare_topic, diagnostic_array, diagnostic_status,
+    DIAGNOSTICS_QOS, joint_state_message, level_for, make_executor, ns_to_stamp,
+    parameter_descriptor, prepare_for_ticks, PUBLISHER_QOS, stamp_to_ns,
     trunk_odometry_message)
 from headneck_plant.plant import (
-    COMMAND, INPUT_KINDS, PERTURBATION, PlantLimitError, PlantLoop, PlantSettings,
+    COMMAND, INPUT_KINDS, LatencyStats, PERTURBATION, PlantLimitError, PlantLoop, PlantSettings,
     REJECT_REASONS, reorder_joints, StartGate, TickStats)
 from headneck_plant.resources import config_path
 
@@ -96,6 +98,14 @@ subscriber still gets it (no dependence on the first sample after matching survi
 
 SPIN_TIMEOUT = 0.1
 """s, our choice: how often main() re-checks the exit flag while idle."""
+DIAG_IDLE_NS = 100_000_000
+"""ns, our choice (20 ticks): real time without an accepted command for this long, the
+diagnostics are published from their timer; otherwise right after the next command, outside
+the command round trip (building them takes ~0.1-1 ms)."""
+CATCH_UP_MAX = 40
+"""Ticks, our choice (0.2 s): most ticks one real-time timer callback integrates to catch
+up with the wall clock after a stall (~0.2 ms each, so a callback stays < 10 ms); a longer
+lag is caught up over the next callbacks. Every caught-up tick is a deadline miss."""
 WATCHDOG_PERIOD = 0.05
 """s, our choice: lockstep start/resend check period (steady clock)."""
 FLUSH_TIMEOUT = 2.0
@@ -155,13 +165,18 @@ class PlantNode(Node):
 
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.stats = TickStats(self.dt)
-        self.pub_joint = self.create_publisher(JointState, self.joint_states_topic, DATA_QOS)
-        self.pub_odom = self.create_publisher(Odometry, self.odom_topic, DATA_QOS)
-        self.pub_pose = self.create_publisher(PoseStamped, self.head_pose_topic, DATA_QOS)
-        self.pub_twist = self.create_publisher(TwistStamped, self.head_twist_topic, DATA_QOS)
+        self.latency = LatencyStats()
+        self.late_ticks = 0
+        self._outputs_pending = False
+        """Real time: ticks integrated late, by a catch-up after a stall."""
+        pub = PUBLISHER_QOS
+        self.pub_joint = self.create_publisher(JointState, self.joint_states_topic, pub)
+        self.pub_odom = self.create_publisher(Odometry, self.odom_topic, pub)
+        self.pub_pose = self.create_publisher(PoseStamped, self.head_pose_topic, pub)
+        self.pub_twist = self.create_publisher(TwistStamped, self.head_twist_topic, pub)
         self.pub_markers = self.create_publisher(MarkerArray, self.markers_topic, MARKER_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
-        self.pub_clock = (self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
+        self.pub_clock = (self.create_publisher(ClockMsg, '/clock', PUBLISHER_QOS)
                           if self.lockstep else None)
         self.pub_start = self.create_publisher(Header, self.plant_start_topic, START_QOS)
         self.sub_cmd = self.create_subscription(JointState, self.torque_cmd_topic,
@@ -181,13 +196,14 @@ class PlantNode(Node):
         self._start_ns = self.steady.now().nanoseconds
         self._last_diag_misses = 0
         self._last_diag_rejections = 0
-        self._guard = None
         if self.lockstep:
-            self._guard = self.create_guard_condition(self._on_lockstep_tick)
             self.create_timer(WATCHDOG_PERIOD, self._on_watchdog, clock=self.steady)
         else:
             self._timer = self.create_timer(self.dt, self._on_realtime_tick, clock=self.steady)
-        self.create_timer(1.0 / self.diagnostics_rate, self._on_diagnostics, clock=self.steady)
+        self._diag_due = False
+        self._last_command_ns = -DIAG_IDLE_NS
+        self.create_timer(1.0 / self.diagnostics_rate, self._on_diagnostics_timer,
+                          clock=self.steady)
         self.get_logger().info(
             f'plant {self.mode}: body {body_file}, dt {self.dt} s x {self.substeps} RK4 '
             f'substeps, backend {self.loop.settings.backend}, end_time '
@@ -206,6 +222,7 @@ class PlantNode(Node):
             's, tick length (paper: 0.005); a whole number of ns', d, fmin=1e-4, fmax=0.1)).value
         self.substeps = p('substeps', 2, parameter_descriptor(
             'RK4 steps per tick', i, imin=1, imax=100)).value
+        self.executor_kind = declare_executor(self)
         self.mode = p('mode', 'realtime', parameter_descriptor(
             'realtime (200 Hz wall timer) or lockstep (publishes /clock, waits for u_k, d_k)',
             s)).value
@@ -329,8 +346,16 @@ class PlantNode(Node):
             self._rejected(COMMAND, self.torque_cmd_topic, reason,
                            f'stamp {stamp} ns (tick {self.loop.stamp_ns()} ns), effort '
                            f'{tau.tolist()}')
-        elif self._guard is not None:
-            self._guard.trigger()
+        else:
+            now = self.steady.now().nanoseconds
+            self.latency.answered(stamp, now)
+            self._last_command_ns = now
+            self._flush_outputs()
+            if self.lockstep:
+                self._lockstep_tick()
+            elif self._diag_due:
+                self._diag_due = False
+                self._on_diagnostics()
 
     def _on_recorder_ready(self, msg: Header) -> None:
         if not self.recorder_ready:
@@ -362,8 +387,8 @@ class PlantNode(Node):
         if reason is not None:
             self._rejected(PERTURBATION, self.perturbation_topic, reason,
                            f'stamp {stamp} ns (tick {self.loop.stamp_ns()} ns), accel {list(d)}')
-        elif self._guard is not None:
-            self._guard.trigger()
+        elif self.lockstep:
+            self._lockstep_tick()
 
     # -- ticks ---------------------------------------------------------------------------------
 
@@ -383,11 +408,25 @@ class PlantNode(Node):
             self.get_logger().info(
                 f'start gate open: first command (stamp {self.gate.command[0]} ns) after '
                 f'{(t0 - self.gate.first_ns) / 1e9:.3f} s of x_0; tick 0 at {t0} ns')
-        self.stats.record(self.steady.now().nanoseconds)
+        now_steady = self.steady.now().nanoseconds
         if self.started:
-            if not self._advance():
-                return
-        elif self.gate is None:
+            # normally one tick; after a stall the ticks whose time has passed as well, so
+            # that t_k keeps following the wall clock (rcl skips missed timer periods)
+            due = ((self.get_clock().now().nanoseconds - self.loop.stamp_ns())
+                   // self.loop.settings.dt_ns)
+            steps = max(1, min(int(due), CATCH_UP_MAX))
+            if self.end_tick is not None:
+                steps = max(1, min(steps, self.end_tick - self.loop.k))
+            self.stats.record(now_steady, steps)
+            for i in range(steps):
+                self.late_ticks += 1 if i else 0
+                if not self._advance():
+                    return
+                if i + 1 < steps:
+                    self._publish_state()
+        else:
+            self.stats.record(now_steady)
+        if not self.started and self.gate is None:
             # tick 0 on the first callback: the constructor's t0 predates the build and timer
             dt_ns = self.loop.settings.dt_ns
             self.loop.rebase(-(-self.get_clock().now().nanoseconds // dt_ns) * dt_ns)
@@ -398,7 +437,8 @@ class PlantNode(Node):
         self._publish_state()
         self._check_end()
 
-    def _on_lockstep_tick(self) -> None:
+    def _lockstep_tick(self) -> None:
+        """Advance if u_k and d_k are held (called by the input callbacks after storing)."""
         if self.exit_code is not None or not self.started or not self.loop.ready():
             return
         now = self.steady.now().nanoseconds
@@ -412,6 +452,7 @@ class PlantNode(Node):
     def _on_watchdog(self) -> None:
         if self.exit_code is not None:
             return
+        self._flush_outputs()   # no u_k yet: the outputs of x_k go out now (<= 50 ms late)
         now = self.steady.now().nanoseconds
         if not self.started:
             if self._start_ready():
@@ -434,6 +475,7 @@ class PlantNode(Node):
 
     def _advance(self) -> bool:
         """One step; on a limit violation stop the run (error, ERROR diagnostic, exit 1)."""
+        self._flush_outputs()
         try:
             self.loop.advance()
         except PlantLimitError as exc:
@@ -448,6 +490,7 @@ class PlantNode(Node):
         if self.end_tick is None or self.loop.k < self.end_tick:
             return
         self.state = 'finished'
+        self._flush_outputs()
         wall = (self.steady.now().nanoseconds - self._start_ns) / 1e9
         rejected = self._rejection_counts()
         self.get_logger().info(
@@ -461,18 +504,30 @@ class PlantNode(Node):
     # -- outputs -------------------------------------------------------------------------------
 
     def _publish_state(self, inputs_only: bool = False) -> None:
-        """Publish x_k: the MPC's inputs first (joint state, odom: the critical path), then
-        /clock, head pose/twist and markers; ``inputs_only``: joint state and odom only (the
-        start gate's x_0 copies)."""
+        """Publish x_k: the MPC's inputs now (joint state, odom: the critical path) and, in
+        lockstep, /clock; head pose/twist and markers become pending (:meth:`_flush_outputs`:
+        sent once u_k is in, off the command round trip, else before the next step (real
+        time) or by the lockstep watchdog, whichever comes first); ``inputs_only``: joint
+        state and odom only (the start gate's x_0 copies)."""
         stamp_ns = self.loop.stamp_ns()
         stamp = ns_to_stamp(stamp_ns)
         q, qd, effort = self.loop.joint_state()
+        if not inputs_only:
+            self.latency.sent(stamp_ns, self.steady.now().nanoseconds)
         self.pub_joint.publish(joint_state_message(stamp_ns, q, qd, effort))
         self.pub_odom.publish(trunk_odometry_message(stamp_ns, self.loop.x))
         if inputs_only:
             return
         if self.pub_clock is not None:
             self.pub_clock.publish(ClockMsg(clock=stamp))
+        self._outputs_pending = True
+
+    def _flush_outputs(self) -> None:
+        """Publish the pending head pose/twist (and markers) of x_k, if any."""
+        if not self._outputs_pending:
+            return
+        self._outputs_pending = False
+        stamp = ns_to_stamp(self.loop.stamp_ns())
         head = self.loop.head()
         pose = PoseStamped()
         pose.header.stamp = stamp
@@ -519,10 +574,20 @@ class PlantNode(Node):
                 for kind in INPUT_KINDS for reason in REJECT_REASONS
                 if self.loop.rejections[kind][reason]}
 
+    def _on_diagnostics_timer(self) -> None:
+        """Diagnostics are due. Real time, running: published right after the next accepted
+        command (the plant then idles until its next tick), else now."""
+        if (self.lockstep or self.state != 'running'
+                or self.steady.now().nanoseconds - self._last_command_ns >= DIAG_IDLE_NS):
+            self._on_diagnostics()
+        else:
+            self._diag_due = True
+
     def _on_diagnostics(self) -> None:
         now = self.steady.now().nanoseconds
         stats = self.stats.summary(now)
         run = self.stats.run_summary()
+        latency = self.latency.summary()
         misses = self.loop.deadline_misses + self.loop.perturbation_misses
         rejected = sum(sum(v.values()) for v in self.loop.rejections.values())
         new_warnings = (misses - self._last_diag_misses) + (rejected - self._last_diag_rejections)
@@ -544,8 +609,12 @@ class PlantNode(Node):
             'run_jitter_p50_ms': run['jitter_p50'] * 1e3,
             'run_jitter_p99_ms': run['jitter_p99'] * 1e3,
             'run_jitter_max_ms': run['jitter_max'] * 1e3,
+            'run_command_latency_p50_ms': latency['p50'] * 1e3,
+            'run_command_latency_p99_ms': latency['p99'] * 1e3,
+            'run_command_latency_max_ms': latency['max'] * 1e3,
             'perturbation_misses': self.loop.perturbation_misses,
             'lockstep_resends': self._resends,
+            'late_ticks': self.late_ticks,
             'start_gate_late_answers': self._start_answers,
             'start_gate_unmatched_answers': self._start_not_ready,
             'recorder_ready': int(self.recorder_ready),
@@ -592,7 +661,8 @@ def main(args: Optional[List[str]] = None) -> None:
             rclpy.logging.get_logger(NODE_NAME).error(f'configuration error: {exc}')
             code = EXIT_CONFIG
         if node is not None:
-            executor = SingleThreadedExecutor()
+            prepare_for_ticks()
+            executor = make_executor(node.executor_kind)
             executor.add_node(node)
             while rclpy.ok() and node.exit_code is None:
                 executor.spin_once(timeout_sec=SPIN_TIMEOUT)

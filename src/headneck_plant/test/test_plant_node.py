@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
@@ -28,7 +29,7 @@ from headneck_plant.dynamics import Dynamics
 from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
 from headneck_plant.model import default_body_path, load_body
 from headneck_plant.node_common import (
-    CLOCK_QOS, DATA_QOS, DIAGNOSTICS_QOS, joint_state_message, ns_to_stamp, stamp_to_ns)
+    DATA_QOS, DIAGNOSTICS_QOS, joint_state_message, ns_to_stamp, stamp_to_ns)
 from headneck_plant.resources import config_path
 from headneck_plant.testing import ros_args, ros_test_env, start_node, stop_process
 
@@ -36,6 +37,13 @@ MODULE = 'headneck_plant.plant_node'
 DT = 0.005
 DT_NS = 5_000_000
 MATCH_TIMEOUT = 15.0
+PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+# The probe checks every tick arrives: a real-time plant catching up after a stall publishes
+# up to CATCH_UP_MAX states at once, so a 10-deep reader queue (DATA_QOS) can overflow while
+# this single-threaded test executor is busy. Readers that need every sample keep a deep
+# history, as the recorder does (RECORD_QOS).
 """s: process start (imports, cached C library) plus DDS discovery; generous for 2 busy cores."""
 Q0 = [0.05, 0.01, 0.0, -0.03, 0.0, 0.0]
 PD_K = np.array([30.0, 30.0, 3.0, 20.0, 20.0, 2.0])
@@ -117,17 +125,17 @@ def probe(env):
         if v is not None:
             p.diags.append(v)
 
-    node.create_subscription(JointState, '/headneck/joint_states', on_state, DATA_QOS)
-    node.create_subscription(Odometry, '/trunk/odom', on_odom, DATA_QOS)
+    node.create_subscription(JointState, '/headneck/joint_states', on_state, PROBE_QOS)
+    node.create_subscription(Odometry, '/trunk/odom', on_odom, PROBE_QOS)
     node.create_subscription(ClockMsg, '/clock', lambda m: p.clocks.append(
-        stamp_to_ns(m.clock)), CLOCK_QOS)
+        stamp_to_ns(m.clock)), PROBE_QOS)
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, DIAGNOSTICS_QOS)
     node.create_subscription(PoseStamped, '/headneck/head_pose', lambda m: p.poses.__setitem__(
-        stamp_to_ns(m.header.stamp), m), DATA_QOS)
+        stamp_to_ns(m.header.stamp), m), PROBE_QOS)
     node.create_subscription(TwistStamped, '/headneck/head_twist',
                              lambda m: p.twists.__setitem__(stamp_to_ns(m.header.stamp), m),
-                             DATA_QOS)
-    node.create_subscription(MarkerArray, '/headneck/markers', p.markers.append, DATA_QOS)
+                             PROBE_QOS)
+    node.create_subscription(MarkerArray, '/headneck/markers', p.markers.append, PROBE_QOS)
     p.pub_cmd = node.create_publisher(JointState, '/headneck/torque_cmd', DATA_QOS)
     p.pub_accel = node.create_publisher(AccelStamped, '/trunk/accel', DATA_QOS)
     try:
