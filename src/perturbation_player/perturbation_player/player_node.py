@@ -24,6 +24,7 @@ exit with code 2 and a message naming the file and line/field.
 """
 
 from collections import deque
+import gc
 import sys
 from typing import Deque, List, Optional, Tuple
 
@@ -36,7 +37,8 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -46,10 +48,13 @@ from perturbation_player.signals import load_source, ProfileError, SOURCES
 from perturbation_player.timing import (
     AT_END, LockstepGate, NS_PER_S, RealtimeTicker, SampleCursor)
 
-DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-"""Perturbation samples: a lost sample is a wrong trial (reliable); depth 10 = 50 ms slack."""
+PUBLISHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
+"""The /trunk/accel writer: a lost sample is a wrong trial (reliable); volatile; a 5 s
+history, so that a reader acknowledging late (the recorder at low priority) never fills it: a
+full reliable Fast DDS writer blocks in publish() (measured in the plant, see
+headneck_plant.node_common.PUBLISHER_QOS)."""
 
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
@@ -78,6 +83,10 @@ MAX_PENDING = 1000
 """Our choice: lockstep ticks kept while waiting for subscribers (5 s of 200 Hz)."""
 
 MODES = ('realtime', 'lockstep')
+EXECUTORS = ('events', 'single')
+"""``executor`` parameter: events = rclpy.experimental.EventsExecutor (low per-callback
+overhead; see headneck_plant.node_common.EXECUTORS for the measurement), single =
+SingleThreadedExecutor. The player stands alone, hence its own copy of the choice."""
 
 
 def _descriptor(text: str, ptype: int, *, fmin: Optional[float] = None,
@@ -118,6 +127,13 @@ class PlayerNode(Node):
         self.source_rate = p('source_rate', 0.0, _descriptor(
             'Hz, required rate of a CSV/bag source (0 = any uniform rate, resampled)', d,
             fmin=0.0, fmax=100000.0)).value
+        self.executor_kind = p('executor', EXECUTORS[0], _descriptor(
+            'executor: events (rclpy.experimental.EventsExecutor) | single '
+            '(SingleThreadedExecutor)', s)).value
+        self.catch_up = p('catch_up', 10, _descriptor(
+            'ticks, realtime: a late timer callback also sends up to this many skipped '
+            'samples, in order, so that every tick has its sample (our choice: 10 = 50 ms, the '
+            "plant's perturbation_max_age); 0 = skip them", i, imin=0, imax=1000)).value
         self.mode = p('mode', 'realtime', _descriptor(
             'realtime (wall timer) or lockstep (one sample per /clock tick, use_sim_time)',
             s)).value
@@ -145,6 +161,7 @@ class PlayerNode(Node):
             'latched std_msgs/Header the plant publishes at its tick 0', s)).value
         for name, value, choices in (('source', self.source, SOURCES),
                                      ('mode', self.mode, MODES),
+                                     ('executor', self.executor_kind, EXECUTORS),
                                      ('at_end', self.at_end, AT_END)):
             if value not in choices:
                 raise ValueError(f'parameter {name}: {value!r} is not one of '
@@ -165,10 +182,10 @@ class PlayerNode(Node):
             f'{self.profile.duration:.3f} s at {self.rate:g} Hz, mode {self.mode}{extra}')
 
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.pub = self.create_publisher(AccelStamped, '/trunk/accel', DATA_QOS)
+        self.pub = self.create_publisher(AccelStamped, '/trunk/accel', PUBLISHER_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
-        self.ticker = RealtimeTicker(self.rate)
+        self.ticker = RealtimeTicker(self.rate, self.catch_up)
         self.gate = LockstepGate(self.dt_ns, int(round(self.start_time * NS_PER_S)))
         self.pending: Deque[Tuple[int, int]] = deque(maxlen=MAX_PENDING)
         self.dropped_pending = 0
@@ -235,8 +252,9 @@ class PlayerNode(Node):
                 if self.plant_t0_ns is None:
                     self._preroll(ros_now)
                     return
-                # first grid tick at/after the plant's tick 0, now and the last pre-roll
-                t0 = max(self.plant_t0_ns, -(-ros_now // self.dt_ns) * self.dt_ns)
+                # the plant's tick 0 (or the tick after the last pre-roll): the samples of the
+                # ticks already past (plant_start arrives after t0) are sent now, by catch-up
+                t0 = self.plant_t0_ns
                 if self.last_stamp_ns is not None:
                     t0 = max(t0, self.last_stamp_ns + self.dt_ns)
                 self.ticker.start(now + (t0 - ros_now) / NS_PER_S)
@@ -249,8 +267,8 @@ class PlayerNode(Node):
                 self.t0_ros_ns = ros_now
             self.started = True
             self.get_logger().info('started (real time)')
-        k = self.ticker.tick(now)
-        self._publish(k, self.t0_ros_ns + k * self.dt_ns)
+        for k in self.ticker.ticks(now):
+            self._publish(k, self.t0_ros_ns + k * self.dt_ns)
 
     def _preroll(self, ros_now: int) -> None:
         """d = 0 stamped with the current dt-grid tick (strictly increasing)."""
@@ -331,6 +349,7 @@ class PlayerNode(Node):
             ('samples_published', stats.published), ('profile_samples', self.cursor.n),
             ('rate_hz', f'{rate:.2f}'), ('jitter_rms_ms', f'{jitter_rms * 1e3:.3f}'),
             ('jitter_max_ms', f'{jitter_max * 1e3:.3f}'), ('missed_ticks', stats.missed),
+            ('late_ticks', stats.late),
             ('clock_duplicates', self.gate.duplicates),
             ('clock_backwards', self.gate.backwards), ('clock_off_grid', self.gate.off_grid),
             ('pending_dropped', self.dropped_pending),
@@ -357,7 +376,11 @@ def main(args: Optional[List[str]] = None) -> int:
         if node is not None:
             # one executor for the whole run (rclpy.spin_once(node) would add and remove the
             # node on the global executor at every call: per-tick overhead)
-            executor = SingleThreadedExecutor()
+            # start-up objects out of the cyclic GC: no full collection scans them in a tick
+            # (headneck_plant.node_common.prepare_for_ticks has the measurement)
+            gc.freeze()
+            executor: Executor = (EventsExecutor() if node.executor_kind == 'events'
+                                  else SingleThreadedExecutor())
             executor.add_node(node)
             while rclpy.ok() and not node.done:
                 executor.spin_once(timeout_sec=0.1)

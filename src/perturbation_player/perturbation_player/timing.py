@@ -2,8 +2,9 @@
 
 - :class:`SampleCursor`: sample index k -> d_k (6), with the end-of-profile behaviour.
 - :class:`RealtimeTicker`: wall-clock ticks at a fixed rate: tick index from elapsed time
-  (a late tick skips the samples it missed and counts them; it never catches up in a burst),
-  jitter = callback time - nominal tick time.
+  (a late callback also sends up to ``catch_up`` samples it missed, in order, and counts
+  them as late; older ones are skipped and counted as missed), jitter = callback time -
+  nominal tick time.
 - :class:`LockstepGate`: /clock stamps -> tick indices, exactly once per tick, in order.
 
 Times: wall/steady times in s (float), sim times in integer ns.
@@ -70,7 +71,8 @@ class TickStats:
 
     Attributes:
         published: samples published since start.
-        missed: ticks skipped because a callback came late (real time).
+        missed: ticks skipped because a callback came late (real time), not sent.
+        late: ticks sent late, by a later callback (real time, ``catch_up``).
         jitter_max: s, largest |callback time - nominal time| in the window.
         jitter_sq: s^2, sum of squared jitter in the window.
         window_ticks: ticks in the window.
@@ -79,6 +81,7 @@ class TickStats:
 
     published: int = 0
     missed: int = 0
+    late: int = 0
     jitter_max: float = 0.0
     jitter_sq: float = 0.0
     window_ticks: int = 0
@@ -106,15 +109,19 @@ class TickStats:
 class RealtimeTicker:
     """Tick indices for a wall-clock timer of ``rate`` Hz started at steady time t0 (s).
 
-    At a callback at time ``now`` the tick is k = max(k_last + 1, floor((now - t0) rate)):
-    the next tick normally, or the current one if callbacks were late (the skipped ticks are
-    counted in ``stats.missed``). Jitter = now - (t0 + k / rate), in s.
+    At a callback at time ``now`` the current tick is k = max(k_last + 1, floor((now - t0)
+    rate)): the next tick normally, or a later one if callbacks were late. The ticks skipped
+    since the last callback are sent too, in order, up to ``catch_up`` of them (counted in
+    ``stats.late``; the older ones in ``stats.missed``). Jitter = now - (t0 + k / rate), s.
     """
 
-    def __init__(self, rate: float):
+    def __init__(self, rate: float, catch_up: int = 0):
         if not (math.isfinite(rate) and rate > 0.0):
             raise ValueError(f'rate must be > 0 Hz (got {rate})')
+        if catch_up < 0:
+            raise ValueError(f'catch_up must be >= 0 ticks (got {catch_up})')
         self.rate = float(rate)
+        self.catch_up = int(catch_up)
         self.t0: Optional[float] = None
         self.last_k = -1
         self.stats = TickStats()
@@ -126,16 +133,21 @@ class RealtimeTicker:
     def start(self, now: float) -> None:
         self.t0 = float(now)
 
-    def tick(self, now: float) -> int:
-        """Tick index for a callback at steady time now (s); start() must have been called."""
+    def ticks(self, now: float) -> range:
+        """Tick indices to send at a callback at steady time now (s), in order: the skipped
+        ones kept by ``catch_up``, then the current tick; start() must have been called."""
         if self.t0 is None:
-            raise RuntimeError('RealtimeTicker.tick() before start()')
+            raise RuntimeError('RealtimeTicker.ticks() before start()')
         # 1e-9: round-off guard of the floor on an exact tick time.
         k = max(self.last_k + 1, math.floor((now - self.t0) * self.rate + 1e-9))
-        self.stats.missed += k - self.last_k - 1
+        skipped = k - self.last_k - 1
+        kept = min(skipped, self.catch_up)
+        self.stats.missed += skipped - kept
+        self.stats.late += kept
         self.last_k = k
         self.stats.record(now - (self.t0 + k / self.rate), now)
-        return k
+        self.stats.published += kept
+        return range(k - kept, k + 1)
 
 
 @dataclass

@@ -21,8 +21,10 @@ from perturbation_player.signals import load_profile
 
 pytestmark = pytest.mark.timeout(120)
 
-QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                  reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# depth 100: a catch-up burst (up to the player's catch_up ticks) must not overflow this
+# single-threaded test reader while it is busy.
 MODULE = 'perturbation_player.player_node'
 DT_NS = 5_000_000
 
@@ -153,8 +155,8 @@ def test_realtime_rate_and_diagnostics(tmp_path):
         tick_rate = ticks / span
         assert 190.0 < tick_rate < 210.0, f'{tick_rate:.1f} Hz of ticks'
         # Delivered samples: loose bound, >= 85 % of the ticks (a 2-core machine shared with
-        # other work makes a callback miss its 5 ms slot now and then; each miss is skipped
-        # and counted, never caught up in a burst).
+        # other work makes a callback miss its 5 ms slot now and then; up to `catch_up` late
+        # ticks are then sent at once, in order, older ones are skipped and counted).
         rate = (n - 1) / span
         assert rate > 170.0, f'{rate:.1f} Hz delivered, {missed} of {ticks} ticks missed'
         # Values: tick k = (stamp - first stamp) / dt, starting at k = 0.

@@ -32,23 +32,45 @@ def test_cursor_rejects_bad_input():
 def test_realtime_ticker_indices_missed_and_jitter():
     r = RealtimeTicker(200.0)
     with pytest.raises(RuntimeError):
-        r.tick(0.0)
+        r.ticks(0.0)
     r.start(10.0)
     # On time, slightly early, slightly late: consecutive ticks.
-    assert [r.tick(10.0), r.tick(10.0049), r.tick(10.0102)] == [0, 1, 2]
+    assert [list(r.ticks(t)) for t in (10.0, 10.0049, 10.0102)] == [[0], [1], [2]]
     assert r.stats.missed == 0
     assert r.stats.jitter_max == pytest.approx(0.0002, abs=1e-9)
-    # A 3-tick stall: the next callback publishes the current tick, skipping 3 and 4.
-    assert r.tick(10.0251) == 5
-    assert r.stats.missed == 2
+    # A 3-tick stall without catch-up: the next callback sends the current tick, skipping 3, 4.
+    assert list(r.ticks(10.0251)) == [5]
+    assert r.stats.missed == 2 and r.stats.late == 0
     # An early burst after the stall does not repeat or run ahead of k + 1.
-    assert r.tick(10.0252) == 6
+    assert list(r.ticks(10.0252)) == [6]
     assert r.stats.published == 5
     rate, rms, mx = r.stats.window_report(10.0252 + 0.0001)
     assert rate == pytest.approx(5 / 0.0253, rel=1e-9)
     assert mx == pytest.approx(0.0048, abs=1e-9)     # tick 6 at 10.0252 is 4.8 ms early
     assert rms > 0.0
-    assert r.stats.window_ticks == 0 and r.stats.published == 5
+
+
+def test_realtime_ticker_catches_up_in_order_up_to_the_limit():
+    r = RealtimeTicker(200.0, catch_up=2)
+    r.start(0.0)
+    assert list(r.ticks(0.0)) == [0]
+    # 2 ticks skipped (1, 2): both sent late before tick 3, in order.
+    assert list(r.ticks(0.0151)) == [1, 2, 3]
+    assert (r.stats.late, r.stats.missed, r.stats.published) == (2, 0, 4)
+    # 4 skipped (4..7): the newest 2 (6, 7) are sent, 4 and 5 counted as missed.
+    assert list(r.ticks(0.0401)) == [6, 7, 8]
+    assert (r.stats.late, r.stats.missed, r.stats.published) == (4, 2, 7)
+    with pytest.raises(ValueError, match='catch_up'):
+        RealtimeTicker(200.0, catch_up=-1)
+
+
+def test_realtime_ticker_started_in_the_past_sends_from_tick_0():
+    # the plant's tick 0 was 12 ms ago (its start message arrived late): ticks 0..2 at once
+    r = RealtimeTicker(200.0, catch_up=10)
+    r.start(100.0 - 0.012)
+    assert list(r.ticks(100.0)) == [0, 1, 2]
+    assert (r.stats.late, r.stats.missed) == (2, 0)
+    assert list(r.ticks(100.0031)) == [3]
 
 
 def test_lockstep_gate_once_in_order():
