@@ -20,6 +20,10 @@ stack:
     parameters:
       flush_period: 1.0          # s, ours: at most ~1 s of data lost if the recorder is killed
       compression: none          # CPU is scarce (2 cores); bags are small
+    # Off the tick's path: CPU 0, below the others (its 1000-deep queues absorb the lag).
+    # Measured (README "Real time"): without scheduling 0.73 % deadline misses in 60 s,
+    # with nice only 0.04 %, with nice + CPUs 0.02 %. CPUs missing here: warned, not applied.
+    scheduling: {nice: 10, cpus: [0]}
   nodes:                         # start order; the recorder (implicit) starts first
     mpc:
       module: headneck_mpc.mpc_node
@@ -27,6 +31,7 @@ stack:
       package: headneck_mpc
       parameters:
         mode: rti                # real-time iteration (the real-time controller)
+      scheduling: {cpus: [1]}    # the tick path (plant -> MPC -> plant) on its own CPU
       modes:
         lockstep: {use_sim_time: true}   # the MPC is in lockstep when on sim time
     plant:
@@ -34,6 +39,7 @@ stack:
       node_name: plant_node
       package: headneck_plant
       params_file: plant.yaml
+      scheduling: {cpus: [1]}    # with the MPC: the round trip on one CPU, undisturbed
       parameters:
         end_time: ${duration}    # the plant exits 0 at the end of the trial
         # start (tick 0 / start gate) only once DDS has matched the MPC and the recorder on
@@ -48,6 +54,7 @@ stack:
       node_name: perturbation_player
       package: perturbation_player
       params_file: player.yaml
+      scheduling: {nice: 5, cpus: [0]}   # the MPC takes the newest sample it holds
       parameters:
         profile: ${profile}
         source: ${source}

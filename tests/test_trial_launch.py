@@ -110,15 +110,15 @@ def accel(msg) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 REALTIME_DURATION = 4.0
-"""s: 800 ticks; short, the 60 s acceptance run is the coordinator's (quiet machine)."""
-REALTIME_MIN_RATE = 150.0
-"""Hz, loose on purpose: on a loaded 2-core CI machine (four Python nodes, other test runs)
-the plant's wall timer skips callbacks (measured 165-197 Hz here); a broken timer or a
-blocked tick gives far less."""
-KNOWN_OPEN = ('issue 4 open: the real-time closed loop (plant -> MPC -> plant over DDS, four '
-              'Python nodes on 2 cores) does not yet answer within the 5 ms tick; measured '
-              '34-88 % deadline misses and a head fall within 1-20 s (README, "Real time")')
-"""Why the real-time requirement part of this test is an explicit expected failure for now."""
+"""s: 800 ticks; short: the 60 s acceptance figures come from benchmarks/bench_trial.py."""
+REALTIME_RATE_TOLERANCE = 1.0
+"""Hz: the plant follows the wall clock (it catches up after a stall), so ticks / wall time
+is 200 Hz to the start/stop edges of the span (measured 199.9-200.0 Hz)."""
+REALTIME_MAX_MISS_FRACTION = 0.02
+"""Deadline misses of the 4 s run, at most (2 %). Measured on this 2-core machine: 0.02-0.09 %
+over 60 s; a CI machine shared with other jobs has bursts, and in 800 ticks one 10 ms
+stall is already 0.25 %. Before the events executor, scheduling and deep writer histories this
+run had 34-88 % misses and the head fell, so the bound still catches a regression."""
 
 
 def test_realtime_trial_four_nodes(tmp_path):
@@ -149,26 +149,23 @@ def test_realtime_trial_four_nodes(tmp_path):
     # perturbation: one sample per grid tick, stamps strictly increasing on the dt grid
     acc = [s for s, _ in topics['/trunk/accel']]
     assert all(b > a for a, b in zip(acc, acc[1:])) and all(s % DT_NS == 0 for s in acc)
-    last_state = max(states)
-    profile = [s for s in acc if n.t0_ns <= s <= last_state]
-    # the player skips samples when its timer is late (counted), never bursts: >= 75 %
-    assert len(profile) >= 0.75 * ticks, (len(profile), ticks)
+    # every tick k = 0..ticks-1 has its state and its perturbation sample (the player sends
+    # the samples of late timer callbacks late, in order)
+    assert n.ticks_covered['/headneck/joint_states'] == ticks, n
+    assert n.ticks_covered['/trunk/accel'] == ticks, n
     fraction = misses / ticks if ticks else 1.0
     rate = n.plant_number('run_tick_rate_hz')
-    print(f'realtime: {ticks} ticks, {rate:.1f} Hz, deadline misses {100 * fraction:.1f} %, '
-          f'{len(cmds)} commands, state {n.plant.get("state")}')
-    # Plumbing above holds either way. The real-time requirement (every node exits 0, the
-    # whole duration at 200 Hz) is not met yet: when the head fell, the stop must be the
-    # specified one (limit stop named, launcher exit 1), then the test reports the open issue.
-    if code != 0 and n.plant.get('state') == 'limit_stop':
-        assert 'plant died (exit code 1)' in out and 'beyond its limit' in out, out
-        assert misses > 0, n
-        pytest.xfail(f'{KNOWN_OPEN}; this run: {100 * fraction:.0f} % misses, {ticks} ticks')
+    print(f'realtime: {ticks} ticks, {rate:.2f} Hz, deadline misses {100 * fraction:.2f} %, '
+          f'{n.ticks_covered["/headneck/torque_cmd"]} of {ticks} ticks with a command, '
+          f'round trip p99 {n.plant_number("run_command_latency_p99_ms"):.2f} ms, '
+          f'state {n.plant.get("state")}')
     assert code == 0, out
     for line in ('node recorder  exit 0', 'node mpc       exit 0', 'node plant     exit 0',
                  'node player    exit 0'):
         assert line in out, out
-    assert ticks == int(round(REALTIME_DURATION / 0.005)) and rate > REALTIME_MIN_RATE, n
+    assert ticks == int(round(REALTIME_DURATION / 0.005)), n
+    assert abs(rate - 200.0) <= REALTIME_RATE_TOLERANCE, n
+    assert fraction <= REALTIME_MAX_MISS_FRACTION, (n, out)
 
 
 def test_recorder_killed_mid_trial(tmp_path):

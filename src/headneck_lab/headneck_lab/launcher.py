@@ -41,7 +41,8 @@ import time
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from headneck_lab import bag, trial_summary
-from headneck_lab.stack import load_stack, NodeSpec, RECORDER, Stack, StackError, Wire
+from headneck_lab.stack import (
+    load_stack, NodeSpec, RECORDER, Scheduling, Stack, StackError, Wire)
 
 EXIT_OK = 0
 EXIT_NODE_FAILED = 1
@@ -282,6 +283,29 @@ def start(key: str, cmd: Sequence[str], env: Mapping[str, str], log_dir: Path) -
     return Proc(key, p, log)
 
 
+def apply_scheduling(pid: int, sched: Scheduling) -> List[str]:
+    """Set niceness and CPU affinity of process ``pid`` (see :class:`Scheduling`); returns
+    warnings (nothing that could not be applied is fatal: the trial runs unscheduled)."""
+    warnings = []
+    if sched.cpus is not None:
+        allowed = os.sched_getaffinity(0)
+        cpus = sorted(set(sched.cpus) & allowed)
+        if len(cpus) < len(set(sched.cpus)):
+            warnings.append(f'cpus {sorted(set(sched.cpus) - allowed)} not available '
+                            f'(allowed {sorted(allowed)})')
+        if cpus:
+            try:
+                os.sched_setaffinity(pid, cpus)
+            except OSError as exc:
+                warnings.append(f'cpus {cpus}: {exc.strerror}')
+    if sched.nice is not None:
+        try:
+            os.setpriority(os.PRIO_PROCESS, pid, sched.nice)
+        except OSError as exc:
+            warnings.append(f'nice {sched.nice}: {exc.strerror}')
+    return warnings
+
+
 def stop(proc: Proc, timeout: float) -> int:
     """SIGINT, then SIGTERM, then SIGKILL the process group; return the exit code."""
     for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0),
@@ -346,6 +370,7 @@ class Trial:
         self.failures: List[str] = []
         self.shm: Dict[str, List[str]] = {}
         self.recorder_ready_at: Optional[float] = None
+        self.own_subs: Dict[str, object] = {}
         """monotonic time of the recorder's ready message (None before)."""
 
     def _request_stop(self, signum, _frame) -> None:
@@ -372,6 +397,10 @@ class Trial:
             node = self._make_node()
             for key, cmd in self.plan.commands.items():
                 self.procs[key] = start(key, cmd, env, self.plan.log_dir)
+                for text in apply_scheduling(self.procs[key].popen.pid,
+                                             self.plan.stack.nodes[key].scheduling):
+                    print(f'[trial] warning: {key}: scheduling not applied: {text}',
+                          flush=True)
             print(f'[trial] {self.plan.mode}: {len(self.procs)} nodes started '
                   f'(logs in {self.plan.log_dir})', flush=True)
             if not self._wait_matched(node):
@@ -419,8 +448,10 @@ class Trial:
                 self.recorder_ready_at = time.monotonic()
 
         if self.plan.mode == 'lockstep':
-            node.create_subscription(Clock, '/clock', on_clock, reliable)
-        node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, reliable)
+            self.own_subs['/clock'] = node.create_subscription(
+                Clock, '/clock', on_clock, reliable)
+        self.own_subs['/diagnostics'] = node.create_subscription(
+            DiagnosticArray, '/diagnostics', on_diag, reliable)
         if RECORDER in self.procs or RECORDER in self.plan.commands:
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -473,6 +504,13 @@ class Trial:
                 self.failures.append(f'{self.stop_requested} during start-up')
                 return False
             problems = [m for m in (self._wire_problem(node, w) for w in self.plan.wires) if m]
+            if not problems:
+                # this process's own readers (progress, summary): the nodes' wires matching
+                # does not mean they have (seen: a short lockstep trial ran before the
+                # plant's /clock and /diagnostics reached this process)
+                problems = [f'launcher: no publisher matched its {t} subscription yet'
+                            for t, sub in self.own_subs.items()
+                            if sub.get_publisher_count() < 1]
             if not problems and RECORDER in self.procs and self.recorder_ready_at is None:
                 problems = [self._recorder_problem()]
             if not problems:
@@ -587,7 +625,13 @@ class Trial:
             print(f'  {name}: ticks {ticks if ticks is not None else "?"} '
                   f'deadline misses {misses:g} (last /diagnostics)')
         if self.plan.bag_dir is not None:
-            self._bag_summary()
+            numbers = self._bag_summary()
+            if (numbers is not None and t_run is not None and self.plan.mode == 'lockstep'
+                    and self.sim_ns is None):
+                sim = numbers.plant_number('plant_time_s')
+                if math.isfinite(sim) and sim > 0.0:
+                    print(f'  sim time {sim:.3f} s (plant diagnostics in the bag; no /clock '
+                          f'seen here) in {wall:.2f} s wall: speed-up x{sim / wall:.2f}')
         if self.shm:
             self._shm_report()
         for f in self.failures:
@@ -624,7 +668,7 @@ class Trial:
               + f', {len(in_use)} shared port segment(s) in use by live processes'
               + (f' {in_use}' if in_use else ''))
 
-    def _bag_summary(self) -> None:
+    def _bag_summary(self) -> Optional[trial_summary.TrialNumbers]:
         d = self.plan.bag_dir
         try:
             if not (d / bag.METADATA_FILE).is_file():
@@ -633,7 +677,7 @@ class Trial:
             s = bag.bag_summary(d)
         except bag.BagError as exc:
             self.failures.append(f'bag: {exc}')
-            return
+            return None
         print(f'  bag {d}: {s["messages"]} messages, {s["duration_ns"] / 1e9:.2f} s')
         for name, type_name, count in s['topics']:
             print(f'    {name:<26} {count:>7}  {type_name}')
@@ -641,9 +685,10 @@ class Trial:
             numbers = trial_summary.read_trial(d)
         except Exception as exc:  # noqa: BLE001 - any reader failure is reported, not fatal
             self.failures.append(f'bag: rosbags cannot read {d}: {type(exc).__name__}: {exc}')
-            return
+            return None
         for line in numbers.lines():
             print(line)
+        return numbers
 
 
 def parser() -> argparse.ArgumentParser:

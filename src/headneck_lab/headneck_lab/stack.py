@@ -10,7 +10,8 @@ Layout (``config/stack.yaml``; every key optional except ``nodes``)::
       startup_timeout: 60.0       # s, for every subscription to match
       shutdown_timeout: 10.0      # s per escalation step (SIGINT, SIGTERM, SIGKILL)
       environment: {FASTDDS_BUILTIN_TRANSPORTS: UDPv4}   # for every node process
-      record: {enabled: true, topics: [/trunk/accel, ...], parameters: {flush_period: 1.0}}
+      record: {enabled: true, topics: [/trunk/accel, ...], parameters: {flush_period: 1.0},
+               scheduling: {nice: 10}}
       nodes:                      # started in this order, each its own process group
         plant:
           module: headneck_plant.plant_node       # run as `python -m <module>`
@@ -19,6 +20,7 @@ Layout (``config/stack.yaml``; every key optional except ``nodes``)::
           package: headneck_plant                 # owner of params_file
           parameters: {}                          # -p overrides for every mode
           modes: {lockstep: {mode: lockstep, use_sim_time: true}, realtime: {...}}
+          scheduling: {nice: 0, cpus: [1]}       # optional, see Scheduling
       wiring:                     # what must be matched before the trial runs
         - {topic: /trunk/accel, publisher: player, subscribers: [plant, mpc, recorder]}
         - {topic: /clock, publisher: plant, subscribers: [player, mpc], modes: [lockstep]}
@@ -44,6 +46,22 @@ class StackError(ValueError):
 
 
 @dataclass
+class Scheduling:
+    """How the launcher schedules a node process (Linux; applied right after the start,
+    before the interpreter has started any thread, so DDS threads inherit it).
+
+    Attributes:
+        nice: niceness -20..19 (None: inherited). Raising it needs no privilege; lowering it
+            below the launcher's needs CAP_SYS_NICE (the launcher warns and goes on).
+        cpus: CPU indices the process may run on (None: all); CPUs the launcher may not use
+            are dropped with a warning, none left = not applied.
+    """
+
+    nice: Optional[int] = None
+    cpus: Optional[List[int]] = None
+
+
+@dataclass
 class NodeSpec:
     """One node process of the trial.
 
@@ -55,6 +73,7 @@ class NodeSpec:
         params_file: ROS params file path (resolved) or None.
         parameters: ``-p`` overrides applied in every mode.
         modes: extra ``-p`` overrides per mode.
+        scheduling: niceness and CPU affinity of the process.
     """
 
     key: str
@@ -63,6 +82,7 @@ class NodeSpec:
     params_file: Optional[Path] = None
     parameters: Dict[str, Any] = field(default_factory=dict)
     modes: Dict[str, Dict[str, Any]] = field(default_factory=dict)
+    scheduling: Scheduling = field(default_factory=Scheduling)
 
     def parameters_for(self, mode: str) -> Dict[str, Any]:
         """Overrides of this node in ``mode`` (mode-specific ones win)."""
@@ -94,7 +114,8 @@ class Stack:
         startup_timeout: deadline for the graph match (s).
         shutdown_timeout: wait per escalation step when stopping (s).
         environment: extra environment of every node process.
-        record: whether the recorder runs; record_topics, record_parameters its settings.
+        record: whether the recorder runs; record_topics, record_parameters,
+            record_scheduling its settings.
         nodes: node specs by key, in start order.
         wiring: the matches to wait for.
     """
@@ -110,6 +131,7 @@ class Stack:
     record: bool = True
     record_topics: List[str] = field(default_factory=list)
     record_parameters: Dict[str, Any] = field(default_factory=dict)
+    record_scheduling: Scheduling = field(default_factory=Scheduling)
     nodes: Dict[str, NodeSpec] = field(default_factory=dict)
     wiring: List[Wire] = field(default_factory=list)
 
@@ -200,6 +222,25 @@ def _scalar_params(f: _Fields, key: str) -> Dict[str, Any]:
     return params
 
 
+def _scheduling(f: _Fields, key: str) -> Scheduling:
+    sf = f.sub(key)
+    out = Scheduling()
+    nice = sf.data.get('nice')
+    sf.used.add('nice')
+    if nice is not None:
+        if isinstance(nice, bool) or not isinstance(nice, int) or not -20 <= nice <= 19:
+            raise sf.err('nice', f'expected an integer -20..19, got {nice!r}')
+        out.nice = nice
+    cpus = sf.get('cpus', None, list)
+    if cpus is not None:
+        if not cpus or not all(isinstance(c, int) and not isinstance(c, bool) and c >= 0
+                               for c in cpus):
+            raise sf.err('cpus', f'expected a non-empty list of CPU indices >= 0, got {cpus!r}')
+        out.cpus = [int(c) for c in cpus]
+    sf.check_unknown()
+    return out
+
+
 def load_stack(path: os.PathLike) -> Stack:
     """Parse and check a stack file; StackError naming the file and field on any problem."""
     path = Path(path)
@@ -231,6 +272,7 @@ def load_stack(path: os.PathLike) -> Stack:
         if not isinstance(t, str) or not t.startswith('/'):
             raise rec.err(f'topics[{i}]', f'expected an absolute topic name, got {t!r}')
     st.record_parameters = _scalar_params(rec, 'parameters')
+    st.record_scheduling = _scheduling(rec, 'scheduling')
     rec.check_unknown()
     nodes = f.sub('nodes')
     if not nodes.data:
@@ -249,7 +291,8 @@ def load_stack(path: os.PathLike) -> Stack:
                         params_file=(_resolve_params_file(pf, package, path.parent,
                                                           f'{where}: {n.path}')
                                      if pf else None),
-                        parameters=_scalar_params(n, 'parameters'))
+                        parameters=_scalar_params(n, 'parameters'),
+                        scheduling=_scheduling(n, 'scheduling'))
         modes = n.sub('modes')
         for m in modes.data:
             if m not in MODES:
@@ -262,7 +305,8 @@ def load_stack(path: os.PathLike) -> Stack:
     if st.record:
         # first in start order: it subscribes before any publisher exists (no tick missed)
         rec_spec = NodeSpec(key=RECORDER, module='headneck_lab.recorder_node',
-                            node_name='recorder', modes={'lockstep': {'use_sim_time': True}})
+                            node_name='recorder', modes={'lockstep': {'use_sim_time': True}},
+                            scheduling=st.record_scheduling)
         st.nodes = {RECORDER: rec_spec, **st.nodes}
     wiring = f.get('wiring', [], list)
     known = set(st.nodes) | {RECORDER}

@@ -6,8 +6,10 @@ start gate's x_0 copies and the player's pre-roll by the plant's tick-0 stamp t0
 ``/headneck/plant_start``; lockstep: 0): a message stamped >= t0 belongs to the trial.
 
 Numbers (units in the names): messages per topic; per-tick topics counted from t0 (distinct
-stamps); the plant's last ``/diagnostics`` (whole-run tick rate Hz, deadline misses, tick
-jitter median/p99/max ms).
+stamps) and the ticks k = 0..n-1 of the run (n = the plant's last tick count) each topic holds
+a message for (stamp t0 + k dt, dt the most common step between state stamps); the plant's last
+``/diagnostics`` (whole-run tick rate Hz, deadline misses, tick jitter and command round-trip
+latency median/p99/max ms).
 """
 
 from dataclasses import dataclass, field
@@ -15,6 +17,8 @@ import math
 import os
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
 
 TICK_TOPICS = ('/headneck/joint_states', '/headneck/torque_cmd', '/trunk/accel')
 """Per-tick topics the summary counts from t0: states, commands, perturbations."""
@@ -35,6 +39,10 @@ class TrialNumbers:
         distinct_from_t0: the same, distinct stamps (a re-sent tick counts once).
         before_t0: per tick topic, messages stamped < t0 (x_0 copies, pre-roll, answers).
         plant: the plant's last diagnostics values (key -> text).
+        dt_ns: tick length inferred from the state stamps (ns), None with < 2 states.
+        ticks_run: n, the plant's ticks (its last diagnostics' ``tick``), 0 if unknown.
+        ticks_covered: per tick topic, how many of the ticks k = 0..n-1 have a message
+            stamped t0 + k dt.
     """
 
     messages: Dict[str, int] = field(default_factory=dict)
@@ -43,6 +51,9 @@ class TrialNumbers:
     distinct_from_t0: Dict[str, int] = field(default_factory=dict)
     before_t0: Dict[str, int] = field(default_factory=dict)
     plant: Dict[str, str] = field(default_factory=dict)
+    dt_ns: Optional[int] = None
+    ticks_run: int = 0
+    ticks_covered: Dict[str, int] = field(default_factory=dict)
 
     def plant_number(self, key: str) -> float:
         """A plant diagnostics value as a float (nan if absent or not a number)."""
@@ -69,6 +80,11 @@ class TrialNumbers:
                 f'{100 * self.deadline_miss_fraction:.3f} %, tick jitter median '
                 f'{p("run_jitter_p50_ms"):.3f} ms p99 {p("run_jitter_p99_ms"):.3f} ms max '
                 f'{p("run_jitter_max_ms"):.3f} ms, state {self.plant.get("state", "?")}')
+            out.append(
+                f'  plant: command round trip (x_k published -> u_k received) median '
+                f'{p("run_command_latency_p50_ms"):.3f} ms p99 '
+                f'{p("run_command_latency_p99_ms"):.3f} ms max '
+                f'{p("run_command_latency_max_ms"):.3f} ms')
         else:
             out.append('  plant: no plant /diagnostics in the bag')
         t0 = 'none' if self.t0_ns is None else f'{self.t0_ns} ns'
@@ -77,6 +93,14 @@ class TrialNumbers:
             out.append(f'    {topic:<24} {self.from_t0.get(topic, 0):>7} '
                        f'({self.distinct_from_t0.get(topic, 0)} distinct stamps, '
                        f'{self.before_t0.get(topic, 0)} before t0)')
+        if self.ticks_run and self.dt_ns:
+            out.append(f'  ticks k = 0..{self.ticks_run - 1} of the run (dt {self.dt_ns} ns) '
+                       'with a message stamped t0 + k dt:')
+            for topic in TICK_TOPICS:
+                have = self.ticks_covered.get(topic, 0)
+                missing = self.ticks_run - have
+                out.append(f'    {topic:<24} {have:>7} of {self.ticks_run}'
+                           + (f' ({missing} missing)' if missing else ''))
         return out
 
 
@@ -110,6 +134,18 @@ def read_trial(bag_dir: os.PathLike) -> TrialNumbers:
         out.from_t0[topic] = len(kept)
         out.distinct_from_t0[topic] = len(set(kept))
         out.before_t0[topic] = len(values) - len(kept)
+    states = sorted({s for s in stamps[TICK_TOPICS[0]] if t0 is None or s >= t0})
+    if len(states) >= 2:
+        steps = np.diff(states)
+        values, counts = np.unique(steps, return_counts=True)
+        out.dt_ns = int(values[np.argmax(counts)])
+    ticks = out.plant_number('tick')
+    out.ticks_run = int(ticks) if math.isfinite(ticks) and ticks > 0 else 0
+    if out.dt_ns and out.ticks_run:
+        base = 0 if t0 is None else t0
+        grid = base + out.dt_ns * np.arange(out.ticks_run, dtype=np.int64)
+        for topic, values in stamps.items():
+            out.ticks_covered[topic] = int(np.isin(grid, np.asarray(values, dtype=np.int64)).sum())
     return out
 
 

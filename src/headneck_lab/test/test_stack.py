@@ -1,11 +1,12 @@
 """Stack YAML loading: the shipped stack parses; bad files name the file and the field."""
 
+import os
 from pathlib import Path
 
 import pytest
 
-from headneck_lab.launcher import make_plan, substitute
-from headneck_lab.stack import load_stack, RECORDER, StackError
+from headneck_lab.launcher import apply_scheduling, make_plan, substitute
+from headneck_lab.stack import load_stack, RECORDER, Scheduling, StackError
 
 CONFIG = Path(__file__).resolve().parents[3] / 'config'
 
@@ -62,6 +63,16 @@ def test_duration_falls_back_to_profile_length(tmp_path):
      r'stack.record.topics\[0\]'),
     ('stack:\n  nodes: {a: {module: m, params_file: nosuch.yaml}}\n', 'params_file'),
     ('stack:\n  nodes: {a: {module: m}}\n  extra: 1\n', 'unknown field'),
+    ('stack:\n  nodes: {a: {module: m, scheduling: {nice: 30}}}\n',
+     'stack.nodes.a.scheduling.nice'),
+    ('stack:\n  nodes: {a: {module: m, scheduling: {cpus: []}}}\n',
+     'stack.nodes.a.scheduling.cpus'),
+    ('stack:\n  nodes: {a: {module: m, scheduling: {cpus: [-1]}}}\n',
+     'stack.nodes.a.scheduling.cpus'),
+    ('stack:\n  nodes: {a: {module: m, scheduling: {policy: fifo}}}\n',
+     'stack.nodes.a.scheduling: unknown'),
+    ('stack:\n  record: {scheduling: {nice: x}}\n  nodes: {a: {module: m}}\n',
+     'stack.record.scheduling.nice'),
     ('stack:\n  nodes: [a\n', 'line'),
 ])
 def test_bad_stack_names_file_and_field(tmp_path, text, where):
@@ -77,3 +88,28 @@ def test_placeholders():
     assert substitute('p_${profile}', ctx) == 'p_x'
     with pytest.raises(StackError, match='unknown placeholder'):
         substitute('${nope}', ctx)
+
+
+def test_shipped_stack_schedules_the_tick_path_apart():
+    st = load_stack(CONFIG / 'stack.yaml')
+    assert st.nodes[RECORDER].scheduling == Scheduling(nice=10, cpus=[0])
+    assert st.nodes['plant'].scheduling.cpus == st.nodes['mpc'].scheduling.cpus == [1]
+    assert st.nodes['player'].scheduling.cpus == [0]
+
+
+def test_apply_scheduling_sets_what_it_can_and_warns_for_the_rest():
+    """On this process itself: nice raised by 0 (allowed without privilege), affinity to the
+    allowed CPUs; a CPU that does not exist is dropped with a warning naming it."""
+    allowed = sorted(os.sched_getaffinity(0))
+    nice = os.getpriority(os.PRIO_PROCESS, 0)
+    try:
+        missing = max(allowed) + 1000
+        warnings = apply_scheduling(os.getpid(), Scheduling(nice=nice, cpus=allowed + [missing]))
+        assert len(warnings) == 1 and str(missing) in warnings[0], warnings
+        assert sorted(os.sched_getaffinity(0)) == allowed
+        assert os.getpriority(os.PRIO_PROCESS, 0) == nice
+        warnings = apply_scheduling(os.getpid(), Scheduling(cpus=[missing]))
+        assert len(warnings) == 1 and sorted(os.sched_getaffinity(0)) == allowed
+        assert apply_scheduling(os.getpid(), Scheduling()) == []
+    finally:
+        os.sched_setaffinity(0, allowed)

@@ -1,0 +1,160 @@
+"""Whole-stack trial figures: the real-time acceptance run, its baseline and the lockstep speed.
+
+Runs, one after the other in this process (the machine is shared: compare within one run), each
+a complete ``launch_trial`` (player, plant, MPC, recorder as separate processes) of the
+``--profile`` perturbation, recorded and counted with ``rosbags`` (headneck_lab.trial_summary):
+
+- ``realtime``: the shipped ``config/stack.yaml`` in real time for ``--duration`` s (the issue's
+  acceptance: plant 200 +- 0.5 Hz, deadline misses <= 0.1 %, every tick's joint state,
+  command and perturbation in the bag, every node exits 0).
+- ``realtime_baseline`` (unless ``--no-baseline``): the same stack as it was before the
+  real-time work: every node on rclpy's SingleThreadedExecutor (``executor: single``), no
+  scheduling (no nice, no CPU affinity). Deep writer histories, gc.freeze and the plant's
+  wall-clock catch-up stay (they are not switchable).
+- ``lockstep``: the shipped stack in lockstep for the same duration; speed-up = plant ticks
+  per wall second / 200 (the plant's own whole-run tick rate).
+
+Figures per run (units in the keys): exit code, ticks, whole-run tick rate, deadline misses and
+their fraction, tick jitter p50/p99/max, command round trip (x_k published -> u_k received)
+p50/p99/max, ticks k = 0..n-1 with a message in the bag per topic; ratios shipped /
+baseline. Prints the JSON; the last line printed is the path of the saved file (default
+bench_results/bench_trial.json under the repository root).
+
+Usage (from the repository root, in the development shell; about 3.5 min with the defaults)::
+
+    python benchmarks/bench_trial.py [--duration 60] [--profile ap_0p3_4p0] [--no-baseline]
+"""
+
+import argparse
+import json
+import os
+from pathlib import Path
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any, Dict, List
+
+import yaml
+
+from headneck_lab.trial_summary import read_trial, TICK_TOPICS
+
+ROOT = Path(__file__).resolve().parents[1]
+STACK = ROOT / 'config' / 'stack.yaml'
+TICK_HZ = 200.0
+"""The plant's tick rate (dt 5 ms, the paper's)."""
+
+
+def baseline_stack(path: Path, out: Path) -> Path:
+    """The shipped stack with every node on SingleThreadedExecutor and no scheduling."""
+    data = yaml.safe_load(path.read_text())
+    stack = data['stack']
+    stack['record'].pop('scheduling', None)
+    for node in stack['nodes'].values():
+        node.pop('scheduling', None)
+        node.setdefault('parameters', {})['executor'] = 'single'
+    out.write_text(yaml.safe_dump(data, sort_keys=False))
+    return out
+
+
+def run_trial(stack: Path, mode: str, duration: float, profile: str, bag: Path) -> Dict[str, Any]:
+    """One launch_trial; its figures (see the module docstring)."""
+    cmd = [sys.executable, '-m', 'headneck_lab.launcher', '--stack', str(stack), '--mode', mode,
+           '--profile', profile, '--duration', str(duration), '--bag-dir', str(bag)]
+    print(f'[bench_trial] {mode} ({stack.name}): {" ".join(cmd[2:])}', flush=True)
+    t = time.monotonic()
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    wall = time.monotonic() - t
+    lines = proc.stdout.splitlines()
+    first = next((i for i, line in enumerate(lines) if line.startswith('[trial] summary')), 0)
+    print('\n'.join(lines[first:]), flush=True)      # the launcher's summary (or all of it)
+    out: Dict[str, Any] = {'mode': mode, 'stack': str(stack), 'exit_code': proc.returncode,
+                           'launcher_wall_s': wall}
+    if not (bag / 'metadata.yaml').is_file():
+        out['error'] = 'no bag'
+        return out
+    n = read_trial(bag)
+    p = n.plant_number
+    ticks = int(p('tick'))
+    out.update({
+        'plant_state': n.plant.get('state', '?'),
+        'ticks': ticks,
+        'tick_rate_hz': p('run_tick_rate_hz'),
+        'deadline_misses': int(p('deadline_misses')),
+        'deadline_miss_fraction': n.deadline_miss_fraction,
+        'late_ticks': int(p('late_ticks')),
+        'jitter_ms': {'p50': p('run_jitter_p50_ms'), 'p99': p('run_jitter_p99_ms'),
+                      'max': p('run_jitter_max_ms')},
+        'round_trip_ms': {'p50': p('run_command_latency_p50_ms'),
+                          'p99': p('run_command_latency_p99_ms'),
+                          'max': p('run_command_latency_max_ms')},
+        'ticks_covered': {t: n.ticks_covered.get(t, 0) for t in TICK_TOPICS},
+        'messages_from_t0': {t: n.distinct_from_t0.get(t, 0) for t in TICK_TOPICS},
+    })
+    return out
+
+
+def ratio(a: float, b: float) -> float:
+    return a / b if b else float('nan')
+
+
+def main(argv: List[str] = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--duration', type=float, default=60.0, help='trial length, s')
+    parser.add_argument('--profile', default='ap_0p3_4p0', help='perturbation profile')
+    parser.add_argument('--no-baseline', action='store_true', help='skip the baseline run')
+    parser.add_argument('--keep', type=Path, default=None,
+                        help='keep the bags under this directory (default: a temporary one)')
+    parser.add_argument('--output', type=Path,
+                        default=ROOT / 'bench_results' / 'bench_trial.json')
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix='bench_trial_') as tmp:
+        work = args.keep or Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        runs: Dict[str, Dict[str, Any]] = {}
+        runs['realtime'] = run_trial(STACK, 'realtime', args.duration, args.profile,
+                                     work / 'realtime')
+        if not args.no_baseline:
+            base = baseline_stack(STACK, work / 'stack_baseline.yaml')
+            runs['realtime_baseline'] = run_trial(base, 'realtime', args.duration, args.profile,
+                                                  work / 'realtime_baseline')
+        runs['lockstep'] = run_trial(STACK, 'lockstep', args.duration, args.profile,
+                                     work / 'lockstep')
+    rt, ls = runs['realtime'], runs['lockstep']
+    ticks = int(round(args.duration * TICK_HZ))
+    summary: Dict[str, Any] = {
+        'benchmark': 'bench_trial', 'duration_s': args.duration, 'profile': args.profile,
+        'machine': {'cpus': os.cpu_count(), 'platform': platform.platform(),
+                    'load_average_1min_at_end': os.getloadavg()[0]},
+        'runs': runs,
+        'acceptance_realtime': {
+            'tick_rate_within_0p5_hz': abs(rt.get('tick_rate_hz', 0.0) - TICK_HZ) <= 0.5,
+            'deadline_misses_at_most_0p1_percent': rt.get('deadline_miss_fraction', 1.0) <= 1e-3,
+            'every_tick_in_the_bag': all(v == ticks for v in
+                                         rt.get('ticks_covered', {}).values()) and
+            len(rt.get('ticks_covered', {})) == len(TICK_TOPICS),
+            'all_exit_0': rt.get('exit_code') == 0,
+        },
+        'lockstep_speed_up': ratio(ls.get('tick_rate_hz', float('nan')), TICK_HZ),
+    }
+    if 'realtime_baseline' in runs:
+        b = runs['realtime_baseline']
+        summary['ratios_shipped_over_baseline'] = {
+            'deadline_miss_fraction': ratio(rt.get('deadline_miss_fraction', float('nan')),
+                                            b.get('deadline_miss_fraction', float('nan'))),
+            'round_trip_p50': ratio(rt.get('round_trip_ms', {}).get('p50', float('nan')),
+                                    b.get('round_trip_ms', {}).get('p50', float('nan'))),
+            'round_trip_p99': ratio(rt.get('round_trip_ms', {}).get('p99', float('nan')),
+                                    b.get('round_trip_ms', {}).get('p99', float('nan'))),
+        }
+    text = json.dumps(summary, indent=2)
+    print(text)
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    args.output.write_text(text + '\n')
+    print(args.output)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
