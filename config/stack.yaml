@@ -9,9 +9,16 @@ stack:
   startup_timeout: 60.0          # s, ours: first start may compile the CasADi code (codegen cache)
   shutdown_timeout: 10.0         # s, ours: per escalation step SIGINT -> SIGTERM -> SIGKILL
   environment:
-    # UDP only: no Fast DDS shared-memory segments, so a killed node leaves nothing in /dev/shm
-    # (FASTDDS_BUILTIN_TRANSPORTS, Fast DDS >= 2.13; the venv has 2.14).
-    FASTDDS_BUILTIN_TRANSPORTS: UDPv4
+    # Fast DDS profiles (see the file): UDP on 127.0.0.1 only, no shared memory, 100 ms writer
+    # heartbeats. SYSTEM_DEFAULT: rmw_fastrtps keeps the file's transports (LOCALHOST would
+    # replace them with its own UDP + shared memory); the file keeps discovery on this machine.
+    # ${stack_dir}: this file's directory.
+    FASTRTPS_DEFAULT_PROFILES_FILE: ${stack_dir}/fastdds_profiles.xml
+    ROS_AUTOMATIC_DISCOVERY_RANGE: SYSTEM_DEFAULT
+  # The launcher itself (all its threads, once the nodes are started): off the tick path's CPU
+  # and below the player. Left to the kernel, it ran on CPU 1 between the plant and the MPC;
+  # at nice 0 on CPU 0 its bursts (~10 ms) delayed the player (perf sched, 2 cores).
+  scheduling: {nice: 10, cpus: [0]}
   record:
     enabled: true
     topics: [/trunk/accel, /headneck/joint_states, /trunk/odom, /headneck/torque_cmd,
@@ -31,7 +38,11 @@ stack:
       package: headneck_mpc
       parameters:
         mode: rti                # real-time iteration (the real-time controller)
-      scheduling: {cpus: [1]}    # the tick path (plant -> MPC -> plant) on its own CPU
+      # The tick path (plant -> MPC -> plant) on its own CPU. Fast DDS's asynchronous sender
+      # (dds.asyn.*) sends the participant announcements every ~3 s, 3-4 ms of CPU each here
+      # (27 closed localhost ports probed per announcement with LOCALHOST discovery); on
+      # CPU 1 it delayed the round trip past the deadline (perf sched): moved to CPU 0.
+      scheduling: {cpus: [1], threads: {'dds.asyn*': [0]}}
       modes:
         lockstep: {use_sim_time: true}   # the MPC is in lockstep when on sim time
     plant:
@@ -39,7 +50,7 @@ stack:
       node_name: plant_node
       package: headneck_plant
       params_file: plant.yaml
-      scheduling: {cpus: [1]}    # with the MPC: the round trip on one CPU, undisturbed
+      scheduling: {cpus: [1], threads: {'dds.asyn*': [0]}}   # with the MPC, as the MPC
       parameters:
         end_time: ${duration}    # the plant exits 0 at the end of the trial
         # start (tick 0 / start gate) only once DDS has matched the MPC and the recorder on

@@ -171,12 +171,15 @@ def test_realtime_trial_four_nodes(tmp_path):
 def test_recorder_killed_mid_trial(tmp_path):
     # lockstep: the trial itself is deterministic and independent of the recorder
     d = tmp_path / 'bag'
-    launch = Launch(['--mode', 'lockstep', '--duration', '4', '--bag-dir', str(d)],
+    # 20 s of sim time: several s of wall time even at lockstep's x3.5 (measured), so the kill
+    # lands mid-trial
+    launch = Launch(['--mode', 'lockstep', '--duration', '20', '--bag-dir', str(d)],
                     ros_test_env())
     assert launch.wait_line('running', 60), launch.text
     pids = launch.node_pids()
     assert set(pids) == set(NODE_MODULES), pids
     time.sleep(1.5)   # the bag's first chunks are flushed (flush_period 1 s)
+    assert '[trial] summary' not in launch.text, launch.text   # still running
     os.kill(pids['headneck_lab.recorder_node'], signal.SIGKILL)
     code = launch.wait(120)
     out = launch.text

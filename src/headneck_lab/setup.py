@@ -18,7 +18,8 @@ setup(
         ('share/' + package_name + '/config',
          glob(os.path.join(config_dir, 'stack*.yaml'))
          + glob(os.path.join(config_dir, 'fit*.yaml'))
-         + glob(os.path.join(config_dir, 'foxglove_layout.json'))),
+         + glob(os.path.join(config_dir, 'foxglove_layout.json'))
+         + glob(os.path.join(config_dir, 'fastdds*.xml'))),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],

@@ -31,6 +31,8 @@ run in this trial, an integer).
 import argparse
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+import fnmatch
+import gc
 import math
 import os
 from pathlib import Path
@@ -38,7 +40,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Set, Tuple
 
 from headneck_lab import bag, trial_summary
 from headneck_lab.stack import (
@@ -283,27 +285,80 @@ def start(key: str, cmd: Sequence[str], env: Mapping[str, str], log_dir: Path) -
     return Proc(key, p, log)
 
 
-def apply_scheduling(pid: int, sched: Scheduling) -> List[str]:
-    """Set niceness and CPU affinity of process ``pid`` (see :class:`Scheduling`); returns
-    warnings (nothing that could not be applied is fatal: the trial runs unscheduled)."""
+def apply_scheduling(pid: int, sched: Scheduling, allowed: Optional[Set[int]] = None,
+                     all_threads: bool = False) -> List[str]:
+    """Set niceness and CPU affinity of process ``pid`` (see :class:`Scheduling`; its main
+    thread only unless ``all_threads``: Linux applies both per thread, and threads started
+    later inherit them). ``allowed``: the CPUs that may be used (default: this thread's).
+    Returns warnings (nothing that could not be applied is fatal: the trial runs
+    unscheduled)."""
     warnings = []
+    tids = _threads(pid) if all_threads else [pid]
+    allowed = os.sched_getaffinity(0) if allowed is None else allowed
     if sched.cpus is not None:
-        allowed = os.sched_getaffinity(0)
         cpus = sorted(set(sched.cpus) & allowed)
         if len(cpus) < len(set(sched.cpus)):
             warnings.append(f'cpus {sorted(set(sched.cpus) - allowed)} not available '
                             f'(allowed {sorted(allowed)})')
         if cpus:
             try:
-                os.sched_setaffinity(pid, cpus)
+                for tid in tids:
+                    os.sched_setaffinity(tid, cpus)
             except OSError as exc:
                 warnings.append(f'cpus {cpus}: {exc.strerror}')
     if sched.nice is not None:
         try:
-            os.setpriority(os.PRIO_PROCESS, pid, sched.nice)
+            for tid in tids:
+                os.setpriority(os.PRIO_PROCESS, tid, sched.nice)
         except OSError as exc:
             warnings.append(f'nice {sched.nice}: {exc.strerror}')
     return warnings
+
+
+def _threads(pid: int) -> List[int]:
+    """Thread ids of process ``pid`` (empty if it is gone)."""
+    try:
+        return sorted(int(t) for t in os.listdir(f'/proc/{pid}/task'))
+    except OSError:
+        return []
+
+
+def _thread_name(pid: int, tid: int) -> str:
+    try:
+        return Path(f'/proc/{pid}/task/{tid}/comm').read_text().strip()
+    except OSError:
+        return ''
+
+
+def apply_thread_cpus(pid: int, sched: Scheduling,
+                      allowed: Optional[Set[int]] = None) -> Tuple[List[str], List[str]]:
+    """Move the threads of ``pid`` whose name matches a :attr:`Scheduling.threads` pattern to
+    that pattern's CPUs. Returns (what was done, warnings)."""
+    done: List[str] = []
+    warnings: List[str] = []
+    allowed = os.sched_getaffinity(0) if allowed is None else allowed
+    tids = _threads(pid)
+    for pattern, want in sched.threads.items():
+        cpus = sorted(set(want) & allowed)
+        if not cpus:
+            warnings.append(f'threads {pattern!r}: cpus {sorted(want)} not available '
+                            f'(allowed {sorted(allowed)})')
+            continue
+        moved = []
+        for tid in tids:
+            name = _thread_name(pid, tid)
+            if name and fnmatch.fnmatchcase(name, pattern):
+                try:
+                    os.sched_setaffinity(tid, cpus)
+                    moved.append(name)
+                except OSError as exc:
+                    warnings.append(f'thread {name} ({tid}): cpus {cpus}: {exc.strerror}')
+        if moved:
+            done.append(f'{len(moved)} thread(s) {pattern!r} ({", ".join(sorted(set(moved)))}) '
+                        f'on cpus {cpus}')
+        else:
+            warnings.append(f'threads {pattern!r}: no thread of that name')
+    return done, warnings
 
 
 def stop(proc: Proc, timeout: float) -> int:
@@ -370,7 +425,8 @@ class Trial:
         self.failures: List[str] = []
         self.shm: Dict[str, List[str]] = {}
         self.recorder_ready_at: Optional[float] = None
-        self.own_subs: Dict[str, object] = {}
+        self.executor = None
+        self.finished_before_match = False
         """monotonic time of the recorder's ready message (None before)."""
 
     def _request_stop(self, signum, _frame) -> None:
@@ -395,29 +451,56 @@ class Trial:
         t_run = None
         try:
             node = self._make_node()
+            from rclpy.executors import SingleThreadedExecutor
+            # one executor for the whole run: rclpy.spin_once(node) adds and removes the node
+            # (a wait-set rebuild) per call, measured ~0.8 ms of CPU every 50 ms poll
+            self.executor = SingleThreadedExecutor()
+            self.executor.add_node(node)
+            allowed = os.sched_getaffinity(0)
             for key, cmd in self.plan.commands.items():
                 self.procs[key] = start(key, cmd, env, self.plan.log_dir)
                 for text in apply_scheduling(self.procs[key].popen.pid,
-                                             self.plan.stack.nodes[key].scheduling):
+                                             self.plan.stack.nodes[key].scheduling, allowed):
                     print(f'[trial] warning: {key}: scheduling not applied: {text}',
                           flush=True)
+            for text in apply_scheduling(os.getpid(), self.plan.stack.scheduling, allowed,
+                                         all_threads=True):
+                print(f'[trial] warning: launcher: scheduling not applied: {text}', flush=True)
+            # start-up objects (rclpy, the plan) out of the cyclic GC's reach: no multi-ms
+            # full collection of them while the trial runs
+            gc.freeze()
             print(f'[trial] {self.plan.mode}: {len(self.procs)} nodes started '
                   f'(logs in {self.plan.log_dir})', flush=True)
             if not self._wait_matched(node):
                 code = EXIT_NODE_FAILED
             else:
+                for key, p in self.procs.items():
+                    done, warns = apply_thread_cpus(p.popen.pid,
+                                                    self.plan.stack.nodes[key].scheduling,
+                                                    allowed)
+                    for text in done:
+                        print(f'[trial] {key}: {text}', flush=True)
+                    for text in warns:
+                        print(f'[trial] warning: {key}: scheduling not applied: {text}',
+                              flush=True)
                 t_run = time.monotonic()
                 self.shm = {k: shm_mapped(p.popen.pid) for k, p in self.procs.items()}
                 rec = ('' if self.recorder_ready_at is None else
                        f', recorder matched on {len(ready_topics(self.plan))} topics after '
                        f'{self.recorder_ready_at - t_start:.1f} s')
-                print(f'[trial] all {len(self.plan.wires)} topics matched after '
-                      f'{t_run - t_start:.1f} s{rec}; running {self.plan.duration:g} s',
-                      flush=True)
+                if self.finished_before_match:
+                    print(f'[trial] the plant finished (exit 0) after {t_run - t_start:.1f} s, '
+                          'before this process saw every topic matched', flush=True)
+                else:
+                    print(f'[trial] all {len(self.plan.wires)} topics matched after '
+                          f'{t_run - t_start:.1f} s{rec}; running {self.plan.duration:g} s',
+                          flush=True)
                 code = self._run_trial(node, t_run)
         finally:
             t_end = time.monotonic()
             self._stop_all()
+            if self.executor is not None:
+                self.executor.shutdown()
             if node is not None:
                 node.destroy_node()
             rclpy.try_shutdown()
@@ -448,10 +531,8 @@ class Trial:
                 self.recorder_ready_at = time.monotonic()
 
         if self.plan.mode == 'lockstep':
-            self.own_subs['/clock'] = node.create_subscription(
-                Clock, '/clock', on_clock, reliable)
-        self.own_subs['/diagnostics'] = node.create_subscription(
-            DiagnosticArray, '/diagnostics', on_diag, reliable)
+            node.create_subscription(Clock, '/clock', on_clock, reliable)
+        node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, reliable)
         if RECORDER in self.procs or RECORDER in self.plan.commands:
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -489,12 +570,16 @@ class Trial:
         return None
 
     def _wait_matched(self, node) -> bool:
-        import rclpy
         deadline = time.monotonic() + self.plan.stack.startup_timeout
         problem: Optional[str] = 'not checked yet'
         while True:
-            rclpy.spin_once(node, timeout_sec=POLL_PERIOD)
+            self.executor.spin_once(timeout_sec=POLL_PERIOD)
             dead = self._dead()
+            if dead and all(p.key == 'plant' and p.popen.returncode == 0 for p in dead):
+                # the plant starts on its own matches, which this process may see later
+                # (short lockstep trials): its exit 0 at end_time is the trial's end
+                self.finished_before_match = True
+                return True
             if dead:
                 for p in dead:
                     self.failures.append(f'{p.key} exited with code {p.popen.returncode} '
@@ -504,13 +589,6 @@ class Trial:
                 self.failures.append(f'{self.stop_requested} during start-up')
                 return False
             problems = [m for m in (self._wire_problem(node, w) for w in self.plan.wires) if m]
-            if not problems:
-                # this process's own readers (progress, summary): the nodes' wires matching
-                # does not mean they have (seen: a short lockstep trial ran before the
-                # plant's /clock and /diagnostics reached this process)
-                problems = [f'launcher: no publisher matched its {t} subscription yet'
-                            for t, sub in self.own_subs.items()
-                            if sub.get_publisher_count() < 1]
             if not problems and RECORDER in self.procs and self.recorder_ready_at is None:
                 problems = [self._recorder_problem()]
             if not problems:
@@ -538,7 +616,6 @@ class Trial:
         return time.monotonic() - t_run
 
     def _run_trial(self, node, t_run: float) -> int:
-        import rclpy
         total = self.plan.duration
         last_draw = 0.0
         last_sim, last_change = -1.0, time.monotonic()
@@ -547,7 +624,7 @@ class Trial:
         reported: set = set()
         abort_at: Optional[float] = None
         while True:
-            rclpy.spin_once(node, timeout_sec=POLL_PERIOD)
+            self.executor.spin_once(timeout_sec=POLL_PERIOD)
             now = time.monotonic()
             t = self._sim_time(t_run)
             if t != last_sim:
@@ -610,7 +687,7 @@ class Trial:
                 if not any(f.startswith(key) for f in self.failures):
                     self.failures.append(f'{key} exited with code {rc}')
                 print(tail(p.log))
-        if t_run is not None:
+        if t_run is not None and not self.finished_before_match:
             wall = t_end - t_run
             sim = self.sim_ns / 1e9 if self.sim_ns is not None else None
             if self.plan.mode == 'lockstep' and sim:
@@ -626,12 +703,14 @@ class Trial:
                   f'deadline misses {misses:g} (last /diagnostics)')
         if self.plan.bag_dir is not None:
             numbers = self._bag_summary()
-            if (numbers is not None and t_run is not None and self.plan.mode == 'lockstep'
-                    and self.sim_ns is None):
-                sim = numbers.plant_number('plant_time_s')
-                if math.isfinite(sim) and sim > 0.0:
-                    print(f'  sim time {sim:.3f} s (plant diagnostics in the bag; no /clock '
-                          f'seen here) in {wall:.2f} s wall: speed-up x{sim / wall:.2f}')
+            if (numbers is not None and self.plan.mode == 'lockstep'
+                    and (self.sim_ns is None or self.finished_before_match)):
+                # this process did not follow the run (it ended before this process saw the
+                # graph or any /clock): the plant's own whole-run tick rate says it
+                rate, dt_ns = numbers.plant_number('run_tick_rate_hz'), numbers.dt_ns
+                if math.isfinite(rate) and dt_ns:
+                    print(f'  speed-up x{rate * dt_ns / 1e9:.2f} (the plant\'s whole-run tick '
+                          f'rate {rate:.1f} Hz x dt, from its diagnostics in the bag)')
         if self.shm:
             self._shm_report()
         for f in self.failures:

@@ -9,7 +9,9 @@ Layout (``config/stack.yaml``; every key optional except ``nodes``)::
       output_dir: runs            # bags go to <output_dir>/<UTC time>_<mode> unless --bag-dir
       startup_timeout: 60.0       # s, for every subscription to match
       shutdown_timeout: 10.0      # s per escalation step (SIGINT, SIGTERM, SIGKILL)
-      environment: {FASTDDS_BUILTIN_TRANSPORTS: UDPv4}   # for every node process
+      environment: {FASTDDS_BUILTIN_TRANSPORTS: UDPv4}   # for every node process;
+                                  # ${stack_dir} = the stack file's directory
+      scheduling: {cpus: [0]}     # the launcher process itself (after the nodes started)
       record: {enabled: true, topics: [/trunk/accel, ...], parameters: {flush_period: 1.0},
                scheduling: {nice: 10}}
       nodes:                      # started in this order, each its own process group
@@ -20,7 +22,7 @@ Layout (``config/stack.yaml``; every key optional except ``nodes``)::
           package: headneck_plant                 # owner of params_file
           parameters: {}                          # -p overrides for every mode
           modes: {lockstep: {mode: lockstep, use_sim_time: true}, realtime: {...}}
-          scheduling: {nice: 0, cpus: [1]}       # optional, see Scheduling
+          scheduling: {nice: 0, cpus: [1], threads: {'dds.asyn*': [0]}}  # see Scheduling
       wiring:                     # what must be matched before the trial runs
         - {topic: /trunk/accel, publisher: player, subscribers: [plant, mpc, recorder]}
         - {topic: /clock, publisher: plant, subscribers: [player, mpc], modes: [lockstep]}
@@ -47,18 +49,25 @@ class StackError(ValueError):
 
 @dataclass
 class Scheduling:
-    """How the launcher schedules a node process (Linux; applied right after the start,
-    before the interpreter has started any thread, so DDS threads inherit it).
+    """How the launcher schedules a node process (Linux). ``nice`` and ``cpus`` are applied
+    right after the start, before the interpreter has started any thread, so every thread
+    inherits them; ``threads`` once the graph has matched (the DDS threads exist by then).
 
     Attributes:
         nice: niceness -20..19 (None: inherited). Raising it needs no privilege; lowering it
             below the launcher's needs CAP_SYS_NICE (the launcher warns and goes on).
         cpus: CPU indices the process may run on (None: all); CPUs the launcher may not use
             are dropped with a warning, none left = not applied.
+        threads: thread-name pattern (fnmatch, against /proc/<pid>/task/<tid>/comm, at most
+            15 characters) -> CPU indices for the threads of that name, e.g.
+            ``{'dds.asyn*': [0]}`` moves Fast DDS's asynchronous sender (participant
+            announcements) off the CPU of the tick path. A pattern matching no thread is
+            warned about.
     """
 
     nice: Optional[int] = None
     cpus: Optional[List[int]] = None
+    threads: Dict[str, List[int]] = field(default_factory=dict)
 
 
 @dataclass
@@ -116,6 +125,8 @@ class Stack:
         environment: extra environment of every node process.
         record: whether the recorder runs; record_topics, record_parameters,
             record_scheduling its settings.
+        scheduling: the launcher process's own (all its threads, applied once the nodes are
+            started so that they do not inherit it; ``threads`` is not allowed here).
         nodes: node specs by key, in start order.
         wiring: the matches to wait for.
     """
@@ -132,6 +143,7 @@ class Stack:
     record_topics: List[str] = field(default_factory=list)
     record_parameters: Dict[str, Any] = field(default_factory=dict)
     record_scheduling: Scheduling = field(default_factory=Scheduling)
+    scheduling: Scheduling = field(default_factory=Scheduling)
     nodes: Dict[str, NodeSpec] = field(default_factory=dict)
     wiring: List[Wire] = field(default_factory=list)
 
@@ -222,7 +234,14 @@ def _scalar_params(f: _Fields, key: str) -> Dict[str, Any]:
     return params
 
 
-def _scheduling(f: _Fields, key: str) -> Scheduling:
+def _cpu_list(sf: _Fields, key: str, cpus: Any) -> List[int]:
+    if not isinstance(cpus, list) or not cpus or not all(
+            isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in cpus):
+        raise sf.err(key, f'expected a non-empty list of CPU indices >= 0, got {cpus!r}')
+    return [int(c) for c in cpus]
+
+
+def _scheduling(f: _Fields, key: str, threads: bool = True) -> Scheduling:
     sf = f.sub(key)
     out = Scheduling()
     nice = sf.data.get('nice')
@@ -233,10 +252,14 @@ def _scheduling(f: _Fields, key: str) -> Scheduling:
         out.nice = nice
     cpus = sf.get('cpus', None, list)
     if cpus is not None:
-        if not cpus or not all(isinstance(c, int) and not isinstance(c, bool) and c >= 0
-                               for c in cpus):
-            raise sf.err('cpus', f'expected a non-empty list of CPU indices >= 0, got {cpus!r}')
-        out.cpus = [int(c) for c in cpus]
+        out.cpus = _cpu_list(sf, 'cpus', cpus)
+    if threads:
+        tf = sf.sub('threads')
+        for pattern, tcpus in tf.data.items():
+            tf.used.add(pattern)
+            if not isinstance(pattern, str) or not pattern:
+                raise tf.err(str(pattern), 'expected a thread-name pattern (non-empty string)')
+            out.threads[pattern] = _cpu_list(tf, pattern, tcpus)
     sf.check_unknown()
     return out
 
@@ -264,7 +287,16 @@ def load_stack(path: os.PathLike) -> Stack:
     st.startup_timeout = f.get('startup_timeout', st.startup_timeout, float, low=0.0)
     st.shutdown_timeout = f.get('shutdown_timeout', st.shutdown_timeout, float, low=0.0)
     env = f.get('environment', {}, dict)
-    st.environment = {str(k): str(v) for k, v in env.items()}
+    stack_dir = str(path.resolve().parent)
+    st.environment = {str(k): str(v).replace('${stack_dir}', stack_dir)
+                      for k, v in env.items()}
+    for k, v in st.environment.items():
+        if '${' in v:
+            raise f.err(f'environment.{k}', f'unknown placeholder in {v!r} (only ${{stack_dir}})')
+    profiles = st.environment.get('FASTRTPS_DEFAULT_PROFILES_FILE')
+    if profiles is not None and not Path(profiles).is_file():
+        raise f.err('environment.FASTRTPS_DEFAULT_PROFILES_FILE', f'no such file: {profiles}')
+    st.scheduling = _scheduling(f, 'scheduling', threads=False)
     rec = f.sub('record')
     st.record = rec.get('enabled', True, bool)
     st.record_topics = rec.get('topics', [], list)

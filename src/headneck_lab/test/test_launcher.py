@@ -5,10 +5,13 @@ from pathlib import Path
 import subprocess
 import sys
 
-from headneck_lab import bag
+import numpy as np
+
+from headneck_lab import bag, trial_summary
 from headneck_plant.testing import ros_test_env
 
 CONFIG = Path(__file__).resolve().parents[3] / 'config'
+DT_NS = 5_000_000   # player tick (200 Hz)
 
 STACK = '''
 stack:
@@ -62,12 +65,18 @@ def test_short_realtime_run_records_the_player(tmp_path):
     s = bag.bag_summary(d)
     counts = {t: n for t, _, n in s['topics']}
     # the player starts on its own match (maybe before the launcher sees the graph), runs
-    # at least the 2 s and is stopped then: >= 400 samples, and none missing over the bag's
-    # span (200 Hz +- 2 %: realtime ticks skipped under load, our tolerance)
+    # at least the 2 s and is stopped then: >= 400 samples, one per 5 ms tick of their stamps'
+    # span (late ticks are sent late, in order, up to its catch_up; receive times bunch up
+    # then, so the stamps are counted, not the bag's log-time span); at most 2 % skipped
+    # under load (older than catch_up; our tolerance)
     n = counts['/trunk/accel']
     assert n >= 400, r.stdout
-    span = s['duration_ns'] / 1e9
-    assert abs(n - 200 * span) <= 0.02 * n + 2, (n, span)
+    stamps = [st for st, _ in trial_summary.read_topics(d, ['/trunk/accel'])['/trunk/accel']]
+    assert len(stamps) == n
+    steps = np.diff(stamps)
+    assert np.all(steps > 0) and np.all(steps % DT_NS == 0), steps
+    ticks = (stamps[-1] - stamps[0]) // DT_NS + 1
+    assert ticks - n <= 0.02 * ticks, (n, ticks)
     assert 'node player    exit 0' in r.stdout
     assert '0 stale left' in r.stdout
     assert not _no_children_left(tmp_path)

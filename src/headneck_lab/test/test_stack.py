@@ -1,14 +1,18 @@
 """Stack YAML loading: the shipped stack parses; bad files name the file and the field."""
 
+import ctypes
 import os
 from pathlib import Path
+import threading
 
 import pytest
 
-from headneck_lab.launcher import apply_scheduling, make_plan, substitute
+from headneck_lab.launcher import apply_scheduling, apply_thread_cpus, make_plan, substitute
 from headneck_lab.stack import load_stack, RECORDER, Scheduling, StackError
 
 CONFIG = Path(__file__).resolve().parents[3] / 'config'
+PR_SET_NAME = 15
+"""prctl option: set the calling thread's name (linux/prctl.h)."""
 
 
 def _write(tmp_path: Path, text: str) -> Path:
@@ -73,6 +77,17 @@ def test_duration_falls_back_to_profile_length(tmp_path):
      'stack.nodes.a.scheduling: unknown'),
     ('stack:\n  record: {scheduling: {nice: x}}\n  nodes: {a: {module: m}}\n',
      'stack.record.scheduling.nice'),
+    ('stack:\n  nodes: {a: {module: m, scheduling: {threads: {dds.asyn*: []}}}}\n',
+     r'stack.nodes.a.scheduling.threads.dds.asyn\*'),
+    ('stack:\n  nodes: {a: {module: m, scheduling: {threads: [x]}}}\n',
+     'stack.nodes.a.scheduling.threads: expected a mapping'),
+    ('stack:\n  scheduling: {threads: {x: [0]}}\n  nodes: {a: {module: m}}\n',
+     'stack.scheduling: unknown'),
+    ('stack:\n  scheduling: {cpus: x}\n  nodes: {a: {module: m}}\n', 'stack.scheduling.cpus'),
+    ('stack:\n  environment: {A: \'${nope}\'}\n  nodes: {a: {module: m}}\n',
+     'stack.environment.A: unknown placeholder'),
+    ('stack:\n  environment: {FASTRTPS_DEFAULT_PROFILES_FILE: \'${stack_dir}/no.xml\'}\n'
+     '  nodes: {a: {module: m}}\n', 'stack.environment.FASTRTPS_DEFAULT_PROFILES_FILE: no such'),
     ('stack:\n  nodes: [a\n', 'line'),
 ])
 def test_bad_stack_names_file_and_field(tmp_path, text, where):
@@ -95,6 +110,52 @@ def test_shipped_stack_schedules_the_tick_path_apart():
     assert st.nodes[RECORDER].scheduling == Scheduling(nice=10, cpus=[0])
     assert st.nodes['plant'].scheduling.cpus == st.nodes['mpc'].scheduling.cpus == [1]
     assert st.nodes['player'].scheduling.cpus == [0]
+    assert st.scheduling == Scheduling(nice=10, cpus=[0])  # the launcher itself
+    for key in ('plant', 'mpc'):
+        assert st.nodes[key].scheduling.threads == {'dds.asyn*': [0]}
+    profiles = Path(st.environment['FASTRTPS_DEFAULT_PROFILES_FILE'])
+    assert profiles == CONFIG / 'fastdds_profiles.xml' and profiles.is_file()
+
+
+def test_stack_dir_placeholder_in_environment(tmp_path):
+    (tmp_path / 'p.xml').write_text('<dds/>')
+    p = _write(tmp_path, 'stack:\n  environment: {FASTRTPS_DEFAULT_PROFILES_FILE: '
+                         "'${stack_dir}/p.xml', B: x}\n  nodes: {a: {module: m}}\n")
+    st = load_stack(p)
+    assert st.environment == {'FASTRTPS_DEFAULT_PROFILES_FILE': str(tmp_path / 'p.xml'),
+                              'B': 'x'}
+
+
+def test_apply_thread_cpus_moves_named_threads_only():
+    """A named thread of this process is moved to one allowed CPU, the others keep theirs;
+    a pattern matching nothing and CPUs that do not exist are warnings."""
+    allowed = sorted(os.sched_getaffinity(0))
+    stop, named = threading.Event(), threading.Event()
+
+    def run() -> None:
+        # the kernel's thread name (comm), what the launcher matches; Python 3.11 sets none
+        libc = ctypes.CDLL(None, use_errno=True)
+        assert libc.prctl(PR_SET_NAME, b'hn_probe_thr', 0, 0, 0) == 0
+        named.set()
+        stop.wait()
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    assert named.wait(5.0)
+    try:
+        target = [allowed[-1]]
+        done, warns = apply_thread_cpus(os.getpid(), Scheduling(threads={
+            'hn_probe_*': target, 'no_such_thread*': target,
+            'hn_probe_thr': [max(allowed) + 1000]}))
+        assert len(done) == 1 and 'hn_probe_thr' in done[0], done
+        assert sorted(os.sched_getaffinity(t.native_id)) == target
+        assert sorted(os.sched_getaffinity(0)) == allowed       # the main thread untouched
+        assert len(warns) == 2, warns
+        assert any('no_such_thread*' in w and 'no thread' in w for w in warns), warns
+        assert any('not available' in w for w in warns), warns
+    finally:
+        stop.set()
+        t.join()
 
 
 def test_apply_scheduling_sets_what_it_can_and_warns_for_the_rest():

@@ -34,10 +34,11 @@ PUBLISHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                            durability=DurabilityPolicy.VOLATILE)
 """Writers of per-tick data and /clock: as DATA_QOS, but a 1000-sample (5 s) writer history.
 A reliable Fast DDS writer whose history is full of samples some reader has not acknowledged
-yet blocks in publish() (up to its max_blocking_time, 100 ms, per sample); with depth 10 a
-recorder acknowledging late (low priority, or a datagram repaired after a heartbeat) stalled
-the plant's publish twice for 335 ms in a real-time trial and the head fell. Readers keep
-their own depth (the MPC's real-time state queue is 1 deep)."""
+yet blocks in publish() (up to its max_blocking_time, 100 ms, per sample). Readers acknowledge
+when the writer's heartbeat asks (Fast DDS default every 3 s; config/fastdds_profiles.xml
+makes it 100 ms for a trial's nodes), so with depth 10 the plant's publish stalled twice for
+335 ms in a real-time trial and the head fell. Readers keep their own depth (the MPC's
+real-time state queue is 1 deep)."""
 
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
