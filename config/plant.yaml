@@ -21,7 +21,7 @@
     diagnostics_rate: 1.0      # Hz
     lockstep_resend_period: 1.0  # s without progress before the current tick is re-sent
     start_gate: true           # realtime: hold x_0 until the first command answers it
-    perturbation_lookahead: 10 # lockstep: ticks of early d kept (ours: the data QoS depth)
+    perturbation_lookahead: 10 # ticks of early d kept for their tick (ours: the QoS depth)
     joint_states_topic: /headneck/joint_states
     odom_topic: /trunk/odom
     head_pose_topic: /headneck/head_pose

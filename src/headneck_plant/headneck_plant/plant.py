@@ -9,7 +9,8 @@ as in the tick protocol of docs/interfaces.md:
 - lockstep: the caller advances only when :meth:`PlantLoop.ready` (u_k and d_k with stamp t_k
   are held);
 - real time: the caller advances on its own clock; if u_k is missing, the last accepted command
-  is applied and a deadline miss is counted; the perturbation is the latest accepted one.
+  is applied and a deadline miss is counted; the perturbation is the latest accepted one
+  stamped <= t_k (with ``perturbation_lookahead``, samples sent early wait for their tick).
 
 After each step the new state is checked against ``BodyModel.limits`` and for finiteness; a
 violation raises :class:`PlantLimitError` and the loop stops (the state stays x_k).
@@ -26,10 +27,10 @@ Stamp rules for an offered input (checked in this order, first failing rule is t
   controller sent, so it is held and applied from the next tick on, the tick it missed being
   counted as a deadline miss);
 - ``future``: newer than t_k (a command answers a published state, so it cannot be newer).
-  Real-time perturbations may be newer (the player's timer runs ahead by up to a tick);
-  lockstep perturbations may be up to ``perturbation_lookahead`` ticks newer (the player
-  publishes d_{k+1} as soon as it sees /clock t_k, off the critical path); they are kept,
-  in stamp order, until their tick comes.
+  Perturbations may be up to ``perturbation_lookahead`` ticks newer (lockstep: the player
+  publishes d_{k+1} as soon as it sees /clock t_k, off the critical path; real time: the
+  player sends d_k ``lead_ticks`` early so that the MPC holds d_k when x_k arrives); they are
+  kept, in stamp order, until their tick comes, so the step x_k -> x_{k+1} uses d_k.
 
 An input with the same stamp as the held one replaces it (last writer wins).
 
@@ -137,9 +138,11 @@ class PlantSettings:
             Our choice: 0.010 s = 2 ticks (the newest command that arrived answers x_{k-1}
             or x_{k-2}, fresher than the last on-time one; measured on a loaded 2-core
             machine: with 0 every late answer is dropped and the head falls within ~1 s).
-        perturbation_lookahead: lockstep only: perturbations stamped up to this many ticks
-            after t_k are kept for their tick instead of being rejected as ``future``
-            (0 = strict; the node's default 10 = the data QoS depth, our choice).
+        perturbation_lookahead: perturbations stamped up to this many ticks after t_k are
+            kept for their tick instead of being rejected as ``future`` (lockstep) or held at
+            once (real time: the step x_k -> x_{k+1} would use d_{k+1}); 0 = strict in
+            lockstep, latest-held in real time. The node's default 10 = the data QoS depth,
+            our choice; the real-time player sends d_k ``lead_ticks`` early.
     """
 
     integrator: IntegratorSettings = IntegratorSettings()
@@ -423,7 +426,7 @@ class PlantLoop:
         stamp_ns = int(stamp_ns)
         tick = self.stamp_ns()
         ahead = self.settings.perturbation_lookahead * self.settings.dt_ns
-        if self.settings.lockstep and ahead and stamp_ns > tick:
+        if ahead and stamp_ns > tick:
             newest = max(self._d_ahead) if self._d_ahead else None
             if newest is not None and stamp_ns < newest:
                 return self.reject(PERTURBATION, 'out_of_order')

@@ -278,8 +278,9 @@ class PlantNode(Node):
                                           'latched std_msgs/Header the recorder publishes once '
                                           'matched', s)).value
         self.perturbation_lookahead = p('perturbation_lookahead', 10, parameter_descriptor(
-            'lockstep: perturbations stamped up to this many ticks after t_k are kept for '
-            'their tick (the player sends d_{k+1} early; our choice 10 = the data QoS depth)',
+            'perturbations stamped up to this many ticks after t_k are kept for their tick '
+            '(the player sends them early: lockstep d_{k+1} on /clock t_k, real time '
+            'lead_ticks ahead; our choice 10 = the data QoS depth)',
             i, imin=0, imax=1000)).value
 
         def topic(key: str, default: str) -> str:

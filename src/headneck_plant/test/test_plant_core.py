@@ -154,6 +154,23 @@ def test_realtime_perturbation_age_window(body, dyn):
     assert loop2.offer_command(16 * DT_NS, np.zeros(6)) == 'future'     # commands stay strict
 
 
+def test_realtime_lookahead_keeps_early_perturbations_for_their_tick(body, dyn):
+    """Real time with a lookahead (the player sends d_k early): the step x_k -> x_{k+1}
+    uses d_k even when d_{k+1} is already in; beyond the lookahead is 'future'."""
+    loop = realtime(body, dyn, t0_ns=10 * DT_NS, perturbation_lookahead=2)
+    advance_to(loop, 5)                                   # t_k = 15 dt
+    a, b = np.full(6, 0.1), np.full(6, 0.2)
+    assert loop.offer_perturbation(15 * DT_NS, a) is None
+    assert loop.offer_perturbation(16 * DT_NS, b) is None         # early: kept for t_16
+    assert loop.offer_perturbation(18 * DT_NS, b) == 'future'     # > t_k + 2 dt
+    assert loop.offer_command(15 * DT_NS, np.zeros(6)) is None
+    loop.advance()
+    np.testing.assert_array_equal(loop.applied_perturbation, a)
+    loop.advance()                                        # nothing new: d_16 came early
+    np.testing.assert_array_equal(loop.applied_perturbation, b)
+    assert loop.perturbation_misses == 0
+
+
 def test_rejected_input_is_never_integrated(body, dyn):
     loop = lockstep(body, dyn)
     assert loop.offer_command(0, np.full(6, 1.0)) is None

@@ -134,6 +134,13 @@ class PlayerNode(Node):
             'ticks, realtime: a late timer callback also sends up to this many skipped '
             'samples, in order, so that every tick has its sample (our choice: 10 = 50 ms, the '
             "plant's perturbation_max_age); 0 = skip them", i, imin=0, imax=1000)).value
+        self.lead_ticks = p('lead_ticks', 1, _descriptor(
+            'ticks, realtime: sample k (stamp t_k) is sent this many ticks before t_k, so that '
+            'the MPC holds d_k when the plant publishes x_k and both use d_k, as in lockstep '
+            '(0: sent at t_k, a race with x_k: measured, the MPC then answered x_k with '
+            'd_{k-1} and a 60 s trial matched the offline loop with VAF 30 %, with the shift '
+            '99 %); the plant keeps early samples for their tick (perturbation_lookahead)',
+            i, imin=0, imax=10)).value
         self.mode = p('mode', 'realtime', _descriptor(
             'realtime (wall timer) or lockstep (one sample per /clock tick, use_sim_time)',
             s)).value
@@ -257,14 +264,14 @@ class PlayerNode(Node):
                 t0 = self.plant_t0_ns
                 if self.last_stamp_ns is not None:
                     t0 = max(t0, self.last_stamp_ns + self.dt_ns)
-                self.ticker.start(now + (t0 - ros_now) / NS_PER_S)
+                self.ticker.start(now + (t0 - ros_now - self.lead_ticks * self.dt_ns) / NS_PER_S)
                 self.t0_ros_ns = t0
                 self.get_logger().info(
                     f'plant started at {self.plant_t0_ns} ns: profile from {t0} ns after '
                     f'{self.preroll_published} pre-roll samples')
             else:
                 self.ticker.start(now)
-                self.t0_ros_ns = ros_now
+                self.t0_ros_ns = ros_now + self.lead_ticks * self.dt_ns
             self.started = True
             self.get_logger().info('started (real time)')
         for k in self.ticker.ticks(now):
