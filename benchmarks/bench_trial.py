@@ -9,8 +9,10 @@ a complete ``launch_trial`` (player, plant, MPC, recorder as separate processes)
   command and perturbation in the bag, every node exits 0).
 - ``realtime_baseline`` (unless ``--no-baseline``): the same stack as it was before the
   real-time work: every node on rclpy's SingleThreadedExecutor (``executor: single``), no
-  scheduling (no nice, no CPU affinity). Deep writer histories, gc.freeze and the plant's
-  wall-clock catch-up stay (they are not switchable).
+  scheduling (no nice, no CPU affinity, for the launcher neither), no Fast DDS profile (the
+  environment's ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: UDP + shared memory, 3 s
+  heartbeats). Deep writer histories, gc.freeze and the plant's wall-clock catch-up stay
+  (they are not switchable).
 - ``lockstep``: the shipped stack in lockstep for the same duration; speed-up = plant ticks
   per wall second / 200 (the plant's own whole-run tick rate).
 
@@ -34,7 +36,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional
 
 import yaml
 
@@ -47,9 +49,12 @@ TICK_HZ = 200.0
 
 
 def baseline_stack(path: Path, out: Path) -> Path:
-    """The shipped stack with every node on SingleThreadedExecutor and no scheduling."""
+    """The shipped stack with every node on SingleThreadedExecutor, no scheduling and no Fast
+    DDS profile (the environment's discovery settings)."""
     data = yaml.safe_load(path.read_text())
     stack = data['stack']
+    stack.pop('scheduling', None)
+    stack.pop('environment', None)
     stack['record'].pop('scheduling', None)
     for node in stack['nodes'].values():
         node.pop('scheduling', None)
@@ -58,13 +63,15 @@ def baseline_stack(path: Path, out: Path) -> Path:
     return out
 
 
-def run_trial(stack: Path, mode: str, duration: float, profile: str, bag: Path) -> Dict[str, Any]:
+def run_trial(stack: Path, mode: str, duration: float, profile: str, bag: Path,
+              env: Optional[Dict[str, str]] = None) -> Dict[str, Any]:
     """One launch_trial; its figures (see the module docstring)."""
     cmd = [sys.executable, '-m', 'headneck_lab.launcher', '--stack', str(stack), '--mode', mode,
            '--profile', profile, '--duration', str(duration), '--bag-dir', str(bag)]
     print(f'[bench_trial] {mode} ({stack.name}): {" ".join(cmd[2:])}', flush=True)
     t = time.monotonic()
-    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                          env=env)
     wall = time.monotonic() - t
     lines = proc.stdout.splitlines()
     first = next((i for i, line in enumerate(lines) if line.startswith('[trial] summary')), 0)
@@ -117,8 +124,9 @@ def main(argv: List[str] = None) -> int:
                                      work / 'realtime')
         if not args.no_baseline:
             base = baseline_stack(STACK, work / 'stack_baseline.yaml')
-            runs['realtime_baseline'] = run_trial(base, 'realtime', args.duration, args.profile,
-                                                  work / 'realtime_baseline')
+            runs['realtime_baseline'] = run_trial(
+                base, 'realtime', args.duration, args.profile, work / 'realtime_baseline',
+                env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'))
         runs['lockstep'] = run_trial(STACK, 'lockstep', args.duration, args.profile,
                                      work / 'lockstep')
     rt, ls = runs['realtime'], runs['lockstep']

@@ -2,9 +2,10 @@
 # The main job: a whole trial with all nodes (player, plant, MPC, recorder as separate processes),
 # recorded to a rosbag2-compatible MCAP bag, then the validation report of that bag.
 # Creates and builds the environment first (idempotent). Output: runs/<UTC time>/.
-# Default: the whole 0.3-4 Hz anterior-posterior multisine profile (84 s) in lockstep (deterministic, every
-# tick answered). Extra arguments go to launch_trial, e.g. `--mode realtime` (wall clock; see
-# the README on real-time margins on 2 cores), `--profile ap_0p3_2p0`, `--duration 20`.
+# Default: 60 s of the 0.3-4 Hz anterior-posterior multisine in real time (200 Hz wall clock; the
+# acceptance trial of the README's "Real time"). Extra arguments go to launch_trial and override
+# the defaults (the last occurrence wins), e.g. `--mode lockstep --duration 84` (the whole profile,
+# deterministic, faster than real time), `--profile ap_0p3_2p0`, `--duration 20`.
 set -eo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 # shellcheck disable=SC1091
@@ -21,8 +22,8 @@ ros2run() { "$HEADNECK_ROOT/install/$1/lib/$1/$2" "${@:3}"; }
 stack="$(python -c 'from headneck_plant.resources import config_path
 print(config_path("stack.yaml", "headneck_lab"))')"
 status=0
-ros2run headneck_lab launch_trial --stack "$stack" --mode lockstep --profile ap_0p3_4p0 \
-  --bag-dir "$run/bag" "$@" || status=$?
+ros2run headneck_lab launch_trial --stack "$stack" --mode realtime --duration 60 \
+  --profile ap_0p3_4p0 --bag-dir "$run/bag" "$@" || status=$?
 if [ -f "$run/bag/metadata.yaml" ]; then
   ros2run headneck_lab report --bag "$run/bag" --out "$run/report" || status=$(( status ? status : $? ))
   echo "[trial] bag $run/bag, report $run/report/report.md"
