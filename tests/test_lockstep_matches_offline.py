@@ -56,7 +56,7 @@ def test_lockstep_trial_reproduces_the_offline_loop(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     speed = re.search(r'speed-up x([0-9.]+)', r.stdout)
     assert speed, r.stdout
-    print(f'lockstep speed-up (sim/wall) x{speed.group(1)}')
+    print(f'lockstep speed-up (plant tick rate x dt) x{speed.group(1)}')
 
     res, d = _offline(n)
     assert res.completed

@@ -691,7 +691,11 @@ class Trial:
             wall = t_end - t_run
             sim = self.sim_ns / 1e9 if self.sim_ns is not None else None
             if self.plan.mode == 'lockstep' and sim:
-                print(f'  sim time {sim:.3f} s in {wall:.2f} s wall: speed-up x{sim / wall:.2f}')
+                # wall time from the match this process saw, which may come after the plant
+                # started: the bag's figure below (the plant's own tick rate) is the measure
+                speed = '' if self.plan.bag_dir is not None else f': speed-up x{sim / wall:.2f}'
+                print(f'  sim time {sim:.3f} s in {wall:.2f} s wall since the match was seen '
+                      f'here{speed}')
             else:
                 print(f'  wall time {wall:.2f} s')
         for name, numbers in sorted(self.diag.items()):
@@ -703,10 +707,9 @@ class Trial:
                   f'deadline misses {misses:g} (last /diagnostics)')
         if self.plan.bag_dir is not None:
             numbers = self._bag_summary()
-            if (numbers is not None and self.plan.mode == 'lockstep'
-                    and (self.sim_ns is None or self.finished_before_match)):
-                # this process did not follow the run (it ended before this process saw the
-                # graph or any /clock): the plant's own whole-run tick rate says it
+            if numbers is not None and self.plan.mode == 'lockstep':
+                # the plant's own whole-run tick rate (this process may have seen the match
+                # late, or the run not at all)
                 rate, dt_ns = numbers.plant_number('run_tick_rate_hz'), numbers.dt_ns
                 if math.isfinite(rate) and dt_ns:
                     print(f'  speed-up x{rate * dt_ns / 1e9:.2f} (the plant\'s whole-run tick '
