@@ -453,7 +453,8 @@ class Trial:
             node = self._make_node()
             from rclpy.executors import SingleThreadedExecutor
             # one executor for the whole run: rclpy.spin_once(node) adds and removes the node
-            # (a wait-set rebuild) per call, measured ~0.8 ms of CPU every 50 ms poll
+            # (a wait-set rebuild) per call (the launcher used ~0.8 ms of CPU per 50 ms poll
+            # with it, 0.3-1 ms after: most of it is elsewhere)
             self.executor = SingleThreadedExecutor()
             self.executor.add_node(node)
             allowed = os.sched_getaffinity(0)
