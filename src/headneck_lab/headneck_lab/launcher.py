@@ -242,6 +242,15 @@ def diagnostic_numbers(values: Mapping[str, str]) -> Dict[str, float]:
     return out
 
 
+def plant_speed_up(numbers: Mapping[str, float]) -> Optional[float]:
+    """Sim time per wall time of a plant's run: its whole-run tick rate x dt (dt =
+    plant_time_s / tick, from its diagnostics); None if they are missing."""
+    rate, t, k = (numbers.get(key) for key in ('run_tick_rate_hz', 'plant_time_s', 'tick'))
+    if rate is None or not t or not k or not math.isfinite(rate):
+        return None
+    return rate * t / k
+
+
 def pick(numbers: Mapping[str, float], *words: str) -> Optional[float]:
     """The first value whose key contains every word (case-insensitive), or None."""
     for k, v in numbers.items():
@@ -294,12 +303,10 @@ def apply_scheduling(pid: int, sched: Scheduling, allowed: Optional[Set[int]] = 
     unscheduled)."""
     warnings = []
     tids = _threads(pid) if all_threads else [pid]
-    allowed = os.sched_getaffinity(0) if allowed is None else allowed
     if sched.cpus is not None:
-        cpus = sorted(set(sched.cpus) & allowed)
-        if len(cpus) < len(set(sched.cpus)):
-            warnings.append(f'cpus {sorted(set(sched.cpus) - allowed)} not available '
-                            f'(allowed {sorted(allowed)})')
+        cpus, warning = _usable_cpus(sched.cpus, allowed)
+        if warning:
+            warnings.append(f'cpus {warning}')
         if cpus:
             try:
                 for tid in tids:
@@ -313,6 +320,21 @@ def apply_scheduling(pid: int, sched: Scheduling, allowed: Optional[Set[int]] = 
         except OSError as exc:
             warnings.append(f'nice {sched.nice}: {exc.strerror}')
     return warnings
+
+
+def _plant_finished(p: 'Proc') -> bool:
+    """The plant exits 0 only at its end_time: the trial is complete."""
+    return p.key == 'plant' and p.popen.returncode == 0
+
+
+def _usable_cpus(want: Sequence[int],
+                 allowed: Optional[Set[int]]) -> Tuple[List[int], Optional[str]]:
+    """The CPUs of ``want`` this process may use (``allowed``, default this thread's
+    affinity), and what was dropped (None if nothing)."""
+    allowed = os.sched_getaffinity(0) if allowed is None else allowed
+    cpus = sorted(set(want) & allowed)
+    missing = sorted(set(want) - allowed)
+    return cpus, (f'{missing} not available (allowed {sorted(allowed)})' if missing else None)
 
 
 def _threads(pid: int) -> List[int]:
@@ -336,13 +358,12 @@ def apply_thread_cpus(pid: int, sched: Scheduling,
     that pattern's CPUs. Returns (what was done, warnings)."""
     done: List[str] = []
     warnings: List[str] = []
-    allowed = os.sched_getaffinity(0) if allowed is None else allowed
     tids = _threads(pid)
     for pattern, want in sched.threads.items():
-        cpus = sorted(set(want) & allowed)
+        cpus, warning = _usable_cpus(want, allowed)
+        if warning:
+            warnings.append(f'threads {pattern!r}: cpus {warning}')
         if not cpus:
-            warnings.append(f'threads {pattern!r}: cpus {sorted(want)} not available '
-                            f'(allowed {sorted(allowed)})')
             continue
         moved = []
         for tid in tids:
@@ -576,7 +597,7 @@ class Trial:
         while True:
             self.executor.spin_once(timeout_sec=POLL_PERIOD)
             dead = self._dead()
-            if dead and all(p.key == 'plant' and p.popen.returncode == 0 for p in dead):
+            if dead and all(_plant_finished(p) for p in dead):
                 # the plant starts on its own matches, which this process may see later
                 # (short lockstep trials): its exit 0 at end_time is the trial's end
                 self.finished_before_match = True
@@ -643,7 +664,7 @@ class Trial:
                 if p.key in reported:
                     continue
                 reported.add(p.key)
-                if p.key == plant and p.popen.returncode == 0:
+                if _plant_finished(p):
                     # the plant exits 0 only at its end_time: the trial is complete, even if
                     # this process has not seen the last /clock yet (short lockstep trials)
                     return EXIT_OK
@@ -691,14 +712,10 @@ class Trial:
         if t_run is not None and not self.finished_before_match:
             wall = t_end - t_run
             sim = self.sim_ns / 1e9 if self.sim_ns is not None else None
-            if self.plan.mode == 'lockstep' and sim:
-                # wall time from the match this process saw, which may come after the plant
-                # started: the bag's figure below (the plant's own tick rate) is the measure
-                speed = '' if self.plan.bag_dir is not None else f': speed-up x{sim / wall:.2f}'
-                print(f'  sim time {sim:.3f} s in {wall:.2f} s wall since the match was seen '
-                      f'here{speed}')
-            else:
-                print(f'  wall time {wall:.2f} s')
+            # since this process saw the match, which may come after the plant started: the
+            # speed-up below comes from the plant's own tick rate instead
+            print(f'  wall time {wall:.2f} s'
+                  + (f', sim time {sim:.3f} s' if self.plan.mode == 'lockstep' and sim else ''))
         for name, numbers in sorted(self.diag.items()):
             misses = pick(numbers, 'deadline')
             if misses is None:
@@ -706,15 +723,16 @@ class Trial:
             ticks = pick(numbers, 'tick')
             print(f'  {name}: ticks {ticks if ticks is not None else "?"} '
                   f'deadline misses {misses:g} (last /diagnostics)')
-        if self.plan.bag_dir is not None:
-            numbers = self._bag_summary()
-            if numbers is not None and self.plan.mode == 'lockstep':
-                # the plant's own whole-run tick rate (this process may have seen the match
-                # late, or the run not at all)
-                rate, dt_ns = numbers.plant_number('run_tick_rate_hz'), numbers.dt_ns
-                if math.isfinite(rate) and dt_ns:
-                    print(f'  speed-up x{rate * dt_ns / 1e9:.2f} (the plant\'s whole-run tick '
-                          f'rate {rate:.1f} Hz x dt, from its diagnostics in the bag)')
+        numbers = self._bag_summary() if self.plan.bag_dir is not None else None
+        if self.plan.mode == 'lockstep':
+            # the plant's last diagnostics: from the bag, else as received here
+            plant = (diagnostic_numbers(numbers.plant) if numbers is not None else
+                     next((v for v in self.diag.values() if pick(v, 'deadline') is not None),
+                          {}))
+            speed = plant_speed_up(plant)
+            if speed is not None:
+                print(f'  speed-up x{speed:.2f} (the plant\'s whole-run tick rate x dt, from '
+                      'its diagnostics)')
         if self.shm:
             self._shm_report()
         for f in self.failures:

@@ -9,9 +9,10 @@ Layout (``config/stack.yaml``; every key optional except ``nodes``)::
       output_dir: runs            # bags go to <output_dir>/<UTC time>_<mode> unless --bag-dir
       startup_timeout: 60.0       # s, for every subscription to match
       shutdown_timeout: 10.0      # s per escalation step (SIGINT, SIGTERM, SIGKILL)
-      environment: {FASTDDS_BUILTIN_TRANSPORTS: UDPv4}   # for every node process;
-                                  # ${stack_dir} = the stack file's directory
-      scheduling: {cpus: [0]}     # the launcher process itself (after the nodes started)
+      environment:                # for every node process (and the launcher);
+        FASTRTPS_DEFAULT_PROFILES_FILE: ${stack_dir}/fastdds_profiles.xml  # = this file's dir
+        ROS_AUTOMATIC_DISCOVERY_RANGE: SYSTEM_DEFAULT
+      scheduling: {nice: 10, cpus: [0]}   # the launcher itself (after the nodes started)
       record: {enabled: true, topics: [/trunk/accel, ...], parameters: {flush_period: 1.0},
                scheduling: {nice: 10}}
       nodes:                      # started in this order, each its own process group

@@ -7,7 +7,8 @@ import threading
 
 import pytest
 
-from headneck_lab.launcher import apply_scheduling, apply_thread_cpus, make_plan, substitute
+from headneck_lab.launcher import (
+    apply_scheduling, apply_thread_cpus, make_plan, plant_speed_up, substitute)
 from headneck_lab.stack import load_stack, RECORDER, Scheduling, StackError
 
 CONFIG = Path(__file__).resolve().parents[3] / 'config'
@@ -174,3 +175,13 @@ def test_apply_scheduling_sets_what_it_can_and_warns_for_the_rest():
         assert apply_scheduling(os.getpid(), Scheduling()) == []
     finally:
         os.sched_setaffinity(0, allowed)
+
+
+def test_plant_speed_up_from_its_diagnostics():
+    # 400 ticks of 5 ms at 260 ticks per wall second: x1.3
+    assert plant_speed_up({'run_tick_rate_hz': 260.0, 'plant_time_s': 2.0,
+                           'tick': 400.0}) == pytest.approx(1.3)
+    assert plant_speed_up({'run_tick_rate_hz': 260.0, 'tick': 400.0}) is None
+    assert plant_speed_up({'run_tick_rate_hz': float('nan'), 'plant_time_s': 2.0,
+                           'tick': 400.0}) is None
+    assert plant_speed_up({'run_tick_rate_hz': 260.0, 'plant_time_s': 0.0, 'tick': 0.0}) is None

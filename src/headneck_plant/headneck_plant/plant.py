@@ -615,7 +615,8 @@ class Histogram:
         i = min(max(int(value / self.resolution), 0), self._bins.size - 1)
         self._bins[i] += 1
         self.count += 1
-        self.max = value if not self.max >= value else self.max
+        if math.isnan(self.max) or value > self.max:
+            self.max = value
 
     def quantiles(self, qs: Sequence[float]) -> List[float]:
         """The q-quantiles (0 <= q <= 1), s: centres of the bins holding them, at most

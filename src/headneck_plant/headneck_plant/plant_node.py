@@ -167,8 +167,9 @@ class PlantNode(Node):
         self.stats = TickStats(self.dt)
         self.latency = LatencyStats()
         self.late_ticks = 0
-        self._outputs_pending = False
         """Real time: ticks integrated late, by a catch-up after a stall."""
+        self._outputs_pending = False
+        """Head pose, twist (and markers) of the published x_k not sent yet."""
         pub = PUBLISHER_QOS
         self.pub_joint = self.create_publisher(JointState, self.joint_states_topic, pub)
         self.pub_odom = self.create_publisher(Odometry, self.odom_topic, pub)

@@ -138,8 +138,9 @@ class PlayerNode(Node):
             'ticks, realtime: sample k (stamp t_k) is sent this many ticks before t_k, so that '
             'the MPC holds d_k when the plant publishes x_k and both use d_k, as in lockstep '
             '(0: sent at t_k, a race with x_k: measured, the MPC then answered x_k with '
-            'd_{k-1} and a 60 s trial matched the offline loop with VAF 30 %, with the shift '
-            '99 %); the plant keeps early samples for their tick (perturbation_lookahead)',
+            'd_{k-1} and a 60 s trial matched the offline loop with VAF 12.7 % in head pitch, '
+            '99.9 % with the lead); the plant keeps early samples for their tick '
+            '(perturbation_lookahead)',
             i, imin=0, imax=10)).value
         self.mode = p('mode', 'realtime', _descriptor(
             'realtime (wall timer) or lockstep (one sample per /clock tick, use_sim_time)',
