@@ -56,6 +56,7 @@ def baseline_stack(path: Path, out: Path) -> Path:
     stack.pop('scheduling', None)
     stack.pop('environment', None)
     stack['record'].pop('scheduling', None)
+    stack['record'].setdefault('parameters', {})['executor'] = 'single'
     for node in stack['nodes'].values():
         node.pop('scheduling', None)
         node.setdefault('parameters', {})['executor'] = 'single'

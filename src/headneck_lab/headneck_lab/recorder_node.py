@@ -15,6 +15,15 @@ std_msgs/Header on ``ready_topic`` (stamp = the node clock then, frame_id ``reco
 The plant's start (``wait_for_recorder``) and the launcher wait for it, so tick 0 of every
 per-tick topic is in the bag.
 
+Executor (parameter ``executor``): ``events`` (default) = rclpy's EventsExecutor. Measured on
+this 2-core machine in a 45 s real-time trial (py-spy): with the SingleThreadedExecutor the
+recorder spent ~80 % of its CPU rebuilding the wait set of its 10 subscriptions and their
+event handlers for every message, ~4 ms of CPU per 5 ms tick, i.e. it kept CPU 0 busy. In
+rclpy 7.1.6 a raw subscription whose callback takes the message info fails under the
+EventsExecutor (SystemError), so with ``events`` the callback takes the bytes only and the
+publication-sequence gap count is not kept; ``message_lost`` events are counted with both,
+and ``single`` keeps the gap count.
+
 log_time = receive time on the node clock (sim time when use_sim_time is true, as
 ``ros2 bag record --use-sim-time``), publish_time = the message's leading stamp (header.stamp or
 Clock.clock) where it has one, else the receive time. All times in ns.
@@ -39,7 +48,8 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from std_msgs.msg import Header
 
 from headneck_lab import bag
-from headneck_plant.node_common import DIAGNOSTICS_QOS
+from headneck_plant.node_common import (
+    declare_executor, DIAGNOSTICS_QOS, make_executor, prepare_for_ticks)
 
 KNOWN_TYPES = {
     '/trunk/accel': 'geometry_msgs/msg/AccelStamped',
@@ -71,6 +81,8 @@ READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 that matches later still gets it."""
 
 DEFAULT_READY_TOPIC = '/headneck/recorder_ready'
+SPIN_TIMEOUT = 0.1
+"""s, executor spin_once timeout (only bounds how fast Ctrl-C is noticed)."""
 
 
 @dataclass
@@ -108,6 +120,9 @@ class RecorderNode(Node):
     def __init__(self) -> None:
         super().__init__('recorder')
         p = self._params()
+        self.executor_kind = declare_executor(self)
+        self.sequence_gaps = self.executor_kind != 'events'
+        """Count publication-sequence gaps (needs the message info: ``single`` only)."""
         self.output: str = p['output']
         if not self.output:
             raise ValueError('parameter output: the bag directory is required')
@@ -211,23 +226,26 @@ class RecorderNode(Node):
             bag.message_class(type_name), st.name, self._message_cb(st), qos, raw=True,
             event_callbacks=events)
 
-    def _message_cb(self, st: TopicState) -> Callable[[bytes, dict], None]:
+    def _message_cb(self, st: TopicState) -> Callable[..., None]:
         clock = self.get_clock()
         queue = None
 
-        def callback(data: bytes, info: dict) -> None:
+        def callback(data: bytes) -> None:
             nonlocal queue
             if queue is None:
                 queue = self.queue
             # store only; the write timer serializes into the bag
             queue.append((st, clock.now().nanoseconds, data))
             st.received += 1
+
+        def callback_with_info(data: bytes, info: dict) -> None:
+            callback(data)
             seq = info.get('publication_sequence_number') if isinstance(info, dict) else None
             if st.publishers == 1 and isinstance(seq, int) and seq < (1 << 63):
                 if st.last_seq is not None and seq > st.last_seq + 1:
                     st.seq_gaps += seq - st.last_seq - 1
                 st.last_seq = seq
-        return callback
+        return callback_with_info if self.sequence_gaps else callback
 
     def _lost_cb(self, st: TopicState) -> Callable[[object], None]:
         def callback(status) -> None:
@@ -335,7 +353,11 @@ def main(args: Optional[List[str]] = None) -> None:
     code = 0
     try:
         node = RecorderNode()
-        rclpy.spin(node)
+        prepare_for_ticks()
+        executor = make_executor(node.executor_kind)
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException, bag.BagError) as exc:

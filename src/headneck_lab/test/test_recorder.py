@@ -44,11 +44,12 @@ def _types():
     return ['geometry_msgs/msg/AccelStamped'] + ['sensor_msgs/msg/JointState'] * 7
 
 
-def _start_recorder(env, out, log, flush_period=1.0):
+def _start_recorder(env, out, log, flush_period=1.0, executor='events'):
     return start_node('headneck_lab.recorder_node', ros_args({
         'output': str(out), 'topics': '[' + ','.join(f"'{t}'" for t in TOPICS) + ']',
         'types': '[' + ','.join(f"'{t}'" for t in _types()) + ']',
-        'flush_period': flush_period, 'diagnostics_period': 0.2}), env=env, log=log)
+        'flush_period': flush_period, 'diagnostics_period': 0.2, 'executor': executor}),
+        env=env, log=log)
 
 
 def _publishers(node):
@@ -114,10 +115,12 @@ def _ticks(out, topic):
     return [k for k in ks if k >= 0]
 
 
-def test_records_every_message_and_closes_on_sigint(ros, tmp_path):
+@pytest.mark.parametrize('executor', ['events', 'single'])
+def test_records_every_message_and_closes_on_sigint(ros, tmp_path, executor):
+    """Both executors: events (the default; no sequence-gap count) and single (with it)."""
     env, node, ctx = ros
     out = tmp_path / 'bag'
-    rec = _start_recorder(env, out, tmp_path / 'rec.log')
+    rec = _start_recorder(env, out, tmp_path / 'rec.log', executor=executor)
     try:
         pubs = _publishers(node)
         _wait_matched(node, ctx, pubs)
@@ -142,7 +145,7 @@ def test_records_every_message_and_closes_on_sigint(ros, tmp_path):
         if line.startswith('[recorder] /'):
             words = line.split()
             assert words[words.index('received') + 1] == words[words.index('written') + 1]
-    print(f'recorder: {8 * n} messages in {wall:.2f} s ({8 * n / wall:.0f} msg/s)')
+    print(f'recorder ({executor}): {8 * n} messages in {wall:.2f} s ({8 * n / wall:.0f} msg/s)')
 
 
 def test_sigkill_leaves_bag_readable_up_to_last_chunk(ros, tmp_path):
