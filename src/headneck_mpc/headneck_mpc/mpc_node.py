@@ -6,7 +6,9 @@ file declares parameters, QoS, topics and timing (docs/interfaces.md is the cont
 Subscribes (stamp t_k): ``/headneck/joint_states`` (JointState: q rad, qd rad/s, JOINT_NAMES
 order or any order with those names), ``/trunk/odom`` (Odometry: trunk pose in ``world``,
 angular velocity in the ``trunk`` frame; rebuilds x[12:24]) and ``/trunk/accel``
-(AccelStamped: d, world frame, m/s^2 and rad/s^2).
+(AccelStamped: d, world frame, m/s^2 and rad/s^2; frame_id ``world`` or empty, norms of the
+linear and angular parts at most ``max_linear_accel`` / ``max_angular_accel``, as the plant
+checks them).
 
 Publishes ``/headneck/torque_cmd`` (JointState, effort only, N m, header.stamp = stamp of the
 state answered, frame ``trunk``), ``/diagnostics`` at ``diagnostics_rate`` (steady clock) and,
@@ -50,7 +52,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from headneck_plant.codegen import CodegenError
-from headneck_plant.conventions import JOINT_NAMES, N_Q, N_STATE, TRUNK_FRAME
+from headneck_plant.conventions import JOINT_NAMES, N_Q, N_STATE, TRUNK_FRAME, WORLD_FRAME
 from headneck_plant.model import BodyConfigError
 from headneck_plant.node_common import (
     DATA_QOS, declare_executor, declare_topic, diagnostic_array, diagnostic_status,
@@ -156,6 +158,12 @@ class MpcNode(Node):
         self.perturbation_max_age = p('perturbation_max_age', 0.05, parameter_descriptor(
             's, realtime: a perturbation older than the state by more than this is stale (our '
             'choice: 10 ticks, as the plant)', d, fmin=1e-4, fmax=10.0)).value
+        self.max_linear_accel = p('max_linear_accel', 50.0, parameter_descriptor(
+            'm/s^2, a perturbation with |a| above it is rejected (as the plant: our choice, '
+            '5 g)', d, fmin=1e-3, fmax=1e6)).value
+        self.max_angular_accel = p('max_angular_accel', 100.0, parameter_descriptor(
+            'rad/s^2, a perturbation with |alpha| above it is rejected (as the plant: our '
+            'choice)', d, fmin=1e-3, fmax=1e6)).value
         self.diagnostics_rate = p('diagnostics_rate', 1.0, parameter_descriptor(
             'Hz, /diagnostics rate (steady clock)', d, fmin=0.01, fmax=100.0)).value
         self.publish_prediction = p('publish_prediction', False, parameter_descriptor(
@@ -226,12 +234,23 @@ class MpcNode(Node):
 
     def _on_accel(self, msg: AccelStamped) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
+        if msg.header.frame_id not in ('', WORLD_FRAME):
+            self._reject(self.perturbation_topic, f'header.frame_id {msg.header.frame_id!r}, '
+                         f'expected {WORLD_FRAME!r}')
+            return
         a, w = msg.accel.linear, msg.accel.angular
         try:
             d = finite_vector([a.x, a.y, a.z, w.x, w.y, w.z], 6, 'accel')
         except MessageError as exc:
             self._reject(self.perturbation_topic, str(exc))
             return
+        for field, part, limit in (('accel.linear', d[:3], self.max_linear_accel),
+                                   ('accel.angular', d[3:], self.max_angular_accel)):
+            norm = float(np.linalg.norm(part))
+            if norm > limit:
+                self._reject(self.perturbation_topic,
+                             f'{field}: |value| {norm:.6g} > {limit:g} ({part.tolist()})')
+                return
         if self._accel and stamp <= next(reversed(self._accel)):
             self._reject(self.perturbation_topic, f'stamp {stamp} ns not newer than the last')
             return
