@@ -64,6 +64,11 @@ real time) runs on this long before the trial is stopped; a dead recorder stops 
 bag is repaired at the end)."""
 STALL_TIMEOUT = 30.0
 """s, our choice: lockstep trial aborted if sim time does not advance for this long."""
+TERM_WAIT = 3.0
+"""s, our choice: a node still running ``shutdown_timeout`` after SIGINT gets this long after
+SIGTERM (rclpy's handler shuts the context down, as for SIGINT) before SIGKILL."""
+KILL_WAIT = 3.0
+"""s, our choice: how long to wait for the kernel to reap a SIGKILLed group."""
 RECORDER_READY_TOPIC = '/headneck/recorder_ready'
 """The recorder's latched ready message (passed to it as ``ready_topic``; the plant's
 ``recorder_ready_topic`` default)."""
@@ -383,9 +388,10 @@ def apply_thread_cpus(pid: int, sched: Scheduling,
 
 
 def stop(proc: Proc, timeout: float) -> int:
-    """SIGINT, then SIGTERM, then SIGKILL the process group; return the exit code."""
-    for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0),
-                      (signal.SIGKILL, 3.0)):
+    """SIGINT (then wait ``timeout`` s), SIGTERM (TERM_WAIT), SIGKILL (KILL_WAIT) the process
+    group; return the exit code."""
+    for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, TERM_WAIT),
+                      (signal.SIGKILL, KILL_WAIT)):
         if proc.popen.poll() is not None:
             break
         proc.stopped_by_us = True

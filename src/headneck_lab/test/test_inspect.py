@@ -37,8 +37,8 @@ def test_format_message_readable():
 
 @pytest.fixture
 def publisher(monkeypatch):
-    env = ros_test_env({'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'})
-    for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'FASTDDS_BUILTIN_TRANSPORTS'):
+    env = ros_test_env()
+    for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
         monkeypatch.setenv(k, env[k])
     rclpy.init()
     node = rclpy.create_node('inspect_test_pub')

@@ -19,7 +19,6 @@ stack:
   profile: step_ap
   startup_timeout: 30.0
   shutdown_timeout: 5.0
-  environment: {{FASTDDS_BUILTIN_TRANSPORTS: UDPv4}}
   record:
     topics: [/trunk/accel, /diagnostics]
     parameters: {{flush_period: 0.5}}

@@ -30,8 +30,8 @@ STORE = get_typestore(Stores.ROS2_JAZZY)
 
 @pytest.fixture
 def ros(monkeypatch):
-    env = ros_test_env({'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'})
-    for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'FASTDDS_BUILTIN_TRANSPORTS'):
+    env = ros_test_env()
+    for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
         monkeypatch.setenv(k, env[k])
     rclpy.init()
     node = rclpy.create_node('test_publisher')
