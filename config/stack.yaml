@@ -42,7 +42,10 @@ stack:
       # (dds.asyn.*) sends the participant announcements every ~3 s, 3-4 ms of CPU each here
       # (27 closed localhost ports probed per announcement with LOCALHOST discovery); on
       # CPU 1 it delayed the round trip past the deadline (perf sched): moved to CPU 0.
-      scheduling: {cpus: [1], threads: {'dds.asyn*': [0]}}
+      # The preparation phase (thread mpc.prepare, ~0.85 ms a tick, after the answer) runs
+      # on CPU 0 too: inline it kept CPU 1 ~85 % busy (perf sched), so that a slower host
+      # minute saturated CPU 1 and the misses came in runs of 5-20 ticks.
+      scheduling: {cpus: [1], threads: {'dds.asyn*': [0], 'mpc.prepare': [0]}}
       modes:
         lockstep: {use_sim_time: true}   # the MPC is in lockstep when on sim time
     plant:

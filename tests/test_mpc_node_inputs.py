@@ -43,6 +43,8 @@ def node(monkeypatch):
     n = MpcNode()
     n.pub_cmd = Commands()
     yield n
+    if n.preparation is not None:
+        n.preparation.close()
     n.destroy_node()
     rclpy.try_shutdown()
 

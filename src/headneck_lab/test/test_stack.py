@@ -112,8 +112,8 @@ def test_shipped_stack_schedules_the_tick_path_apart():
     assert st.nodes['plant'].scheduling.cpus == st.nodes['mpc'].scheduling.cpus == [1]
     assert st.nodes['player'].scheduling.cpus == [0]
     assert st.scheduling == Scheduling(nice=10, cpus=[0])  # the launcher itself
-    for key in ('plant', 'mpc'):
-        assert st.nodes[key].scheduling.threads == {'dds.asyn*': [0]}
+    assert st.nodes['plant'].scheduling.threads == {'dds.asyn*': [0]}
+    assert st.nodes['mpc'].scheduling.threads == {'dds.asyn*': [0], 'mpc.prepare': [0]}
     profiles = Path(st.environment['FASTRTPS_DEFAULT_PROFILES_FILE'])
     assert profiles == CONFIG / 'fastdds_profiles.xml' and profiles.is_file()
 

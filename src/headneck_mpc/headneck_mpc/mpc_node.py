@@ -20,7 +20,9 @@ answered once a perturbation is held: in lockstep (``use_sim_time`` true) exactl
 with the same stamp; in real time the newest sample not newer than the state and not older
 than ``perturbation_max_age``. Subscription callbacks validate (finite, in range, in order) and
 store; the callback that completes a state's inputs then runs the tick, which solves, publishes,
-then runs the preparation phase (outside the feedback latency). No guard condition: the
+then starts the preparation phase (outside the feedback latency): on the thread ``mpc.prepare``
+(:mod:`headneck_mpc.background`, parameter ``prepare_thread``), which the next tick waits for
+before its feedback, or inline. No guard condition: the
 EventsExecutor (the default ``executor``) has none, and a direct call saves a wake-up. A
 state repeated with an already answered stamp (the lockstep plant re-sends a tick after a lost
 message) gets the same command again, without a new solve. In real time, when several
@@ -60,6 +62,7 @@ from headneck_plant.node_common import (
     make_executor, MessageError, ns_to_stamp, parameter_descriptor, prepare_for_ticks,
     PUBLISHER_QOS, stamp_to_ns, trunk_state_from_odometry)
 from headneck_plant.resources import config_path
+from headneck_mpc.background import PreparationThread
 from headneck_mpc.ocp import load_mpc_settings, MpcConfigError, prediction_dynamics
 from headneck_mpc.solver import ConvergedController, RtiController, SolverBuildError
 
@@ -72,6 +75,10 @@ DIAG_IDLE_NS = 100_000_000
 """ns, our choice (20 ticks): without an answer for this long the node is idle and publishes
 its diagnostics from the timer; otherwise after the next answer, outside the feedback path
 (building them takes ~1 ms, which inside the 5 ms round trip cost deadline misses)."""
+PREPARE_WAIT = 1.0
+"""s, our choice: a preparation (~0.85 ms) not finished after this long means its thread is
+stuck; the tick raises (the node exits with an error rather than answer from a half-written
+linearization)."""
 PENDING_KEPT = 50
 """States/perturbations kept while waiting for their partners (ours: 0.25 s of ticks)."""
 
@@ -111,6 +118,8 @@ class MpcNode(Node):
             self.controller = RtiController(self.settings, dynamics)
         else:
             self.controller = ConvergedController(self.settings, dynamics)
+        self.preparation = (PreparationThread(self.controller.prepare)
+                            if self.prepare_thread else None)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
 
         self._joint: 'OrderedDict[int, np.ndarray]' = OrderedDict()   # stamp -> [q, qd]
@@ -166,6 +175,9 @@ class MpcNode(Node):
             'choice)', d, fmin=1e-3, fmax=1e6)).value
         self.diagnostics_rate = p('diagnostics_rate', 1.0, parameter_descriptor(
             'Hz, /diagnostics rate (steady clock)', d, fmin=0.01, fmax=100.0)).value
+        self.prepare_thread = p('prepare_thread', True, parameter_descriptor(
+            'run the preparation phase on its own thread (OS name mpc.prepare, which the '
+            'stack moves to the other CPU) instead of inline after each answer', b)).value
         self.publish_prediction = p('publish_prediction', False, parameter_descriptor(
             'publish the predicted trajectory (JointTrajectory) every tick', b)).value
 
@@ -302,13 +314,23 @@ class MpcNode(Node):
                 return        # wait for the perturbation (lockstep: exactly this stamp)
             self._answer(stamp, d)
 
+    def _prepared(self) -> None:
+        """Wait for the preparation thread's current preparation (if any) to finish."""
+        if self.preparation is not None:
+            self.preparation.wait(PREPARE_WAIT)
+
     def _answer(self, stamp: int, d: np.ndarray) -> None:
         x = np.empty(N_STATE)
         x[:2 * N_Q] = self._joint[stamp]
         x[2 * N_Q:] = self._trunk[stamp]
+        self._prepared()
         tau = self.controller.make_step(x, d)
         self.pub_cmd.publish(joint_state_message(stamp, None, None, tau))
-        self.controller.prepare()
+        prediction = self._prediction(stamp) if self.pub_pred is not None else None
+        if self.preparation is not None:
+            self.preparation.submit()
+        else:
+            self.controller.prepare()
         self._last_answered = (stamp, tau)
         self.counts['answered'] += 1
         for buf in (self._joint, self._trunk):
@@ -318,8 +340,8 @@ class MpcNode(Node):
                 del buf[s]
         for s in [s for s in self._accel if s < stamp]:
             del self._accel[s]
-        if self.pub_pred is not None:
-            self.pub_pred.publish(self._prediction(stamp))
+        if prediction is not None:
+            self.pub_pred.publish(prediction)
         self._last_answer_ns = self.steady.now().nanoseconds
         if self._diag_due:
             self._diag_due = False
@@ -356,6 +378,7 @@ class MpcNode(Node):
             self._diag_due = True
 
     def _on_diagnostics(self) -> None:
+        self._prepared()   # the statistics are the controller's: read them between phases
         st = self.controller.stats
         summary = st.summary()
         fails = st.qp_failures + st.nonfinite + st.budget_overruns
@@ -394,6 +417,8 @@ def main(args: Optional[List[str]] = None) -> None:
         pass
     finally:
         if node is not None:
+            if node.preparation is not None:
+                node.preparation.close()
             node.destroy_node()
         rclpy.try_shutdown()
     if code != 0:

@@ -1,0 +1,89 @@
+"""The preparation thread (ROS-free): ordering, errors, naming, identical results."""
+
+from dataclasses import replace
+import math
+import time
+
+import numpy as np
+import pytest
+
+from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
+from headneck_plant.resources import config_path
+from headneck_mpc.background import PreparationThread, THREAD_NAME
+from headneck_mpc.ocp import load_mpc_settings, prediction_dynamics
+from headneck_mpc.solver import RtiController
+
+
+def test_wait_returns_after_the_preparation_and_errors_reach_the_caller():
+    log = []
+
+    def prepare():
+        time.sleep(0.02)
+        log.append('prepared')
+        if len(log) == 2:
+            raise ValueError('second preparation fails')
+
+    worker = PreparationThread(prepare)
+    try:
+        worker.wait(1.0)                       # nothing submitted: returns at once
+        worker.submit()
+        assert worker.busy
+        with pytest.raises(RuntimeError, match='previous one runs'):
+            worker.submit()
+        worker.wait(1.0)
+        assert log == ['prepared'] and not worker.busy
+        worker.submit()
+        with pytest.raises(ValueError, match='second preparation fails'):
+            worker.wait(1.0)
+        worker.wait(1.0)                       # the error is reported once
+        worker.submit()
+        with pytest.raises(TimeoutError):
+            worker.wait(0.001)
+        worker.wait(1.0)
+    finally:
+        worker.close()
+
+
+def test_the_thread_has_its_os_name():
+    worker = PreparationThread(lambda: None)
+    try:
+        if not worker.named:
+            pytest.skip('no /proc/self/task/<tid>/comm here')
+        tid = worker._thread.native_id
+        with open(f'/proc/self/task/{tid}/comm') as f:
+            assert f.read().strip() == THREAD_NAME
+    finally:
+        worker.close()
+
+
+def test_threaded_preparation_gives_the_inline_results():
+    """The same closed loop twice, preparation inline and on the thread: identical torques."""
+    settings = load_mpc_settings(config_path('mpc.yaml', 'headneck_mpc'))
+    settings = replace(settings, feedback_budget_ms=math.inf)
+    dyn = prediction_dynamics(settings)
+    runs = []
+    for threaded in (False, True):
+        ctrl = RtiController(settings, dyn)
+        worker = PreparationThread(ctrl.prepare) if threaded else None
+        plant = PlantIntegrator(dyn, IntegratorSettings(settings.dt, 4))
+        x = np.zeros(24)
+        x[0] = 0.05
+        us = []
+        try:
+            for k in range(120):
+                d = np.array([0.8 * math.sin(2 * math.pi * 1.5 * k * settings.dt), 0, 0, 0, 0, 0])
+                if worker is not None:
+                    worker.wait(1.0)
+                u = ctrl.make_step(x, d)
+                us.append(u.copy())
+                x = plant.step(x, u, d)
+                if worker is not None:
+                    worker.submit()
+                else:
+                    ctrl.prepare()
+        finally:
+            if worker is not None:
+                worker.close()
+        runs.append(np.array(us))
+    assert np.array_equal(runs[0], runs[1])
+    assert np.abs(runs[0]).max() > 0.1          # the controller did work
