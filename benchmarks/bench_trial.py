@@ -8,11 +8,12 @@ a complete ``launch_trial`` (player, plant, MPC, recorder as separate processes)
   acceptance: plant 200 +- 0.5 Hz, deadline misses <= 0.1 %, every tick's joint state,
   command and perturbation in the bag, every node exits 0).
 - ``realtime_baseline`` (unless ``--no-baseline``): the same stack as it was before the
-  real-time work: every node on rclpy's SingleThreadedExecutor (``executor: single``), no
-  scheduling (no nice, no CPU affinity, for the launcher neither), no Fast DDS profile (the
-  environment's ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: UDP + shared memory, 3 s
-  heartbeats). Deep writer histories, gc.freeze and the plant's wall-clock catch-up stay
-  (they are not switchable).
+  real-time work: every node on rclpy's SingleThreadedExecutor (``executor: single``), the
+  MPC's preparation inline (``prepare_thread: false``), no scheduling (no nice, no CPU
+  affinity, for the launcher neither), no Fast DDS profile (the environment's
+  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: UDP + shared memory, 3 s heartbeats). Deep
+  writer histories, gc.freeze, the plant's wall-clock catch-up and the MPC's plan answers to
+  late states stay (they are not switchable).
 - ``lockstep``: the shipped stack in lockstep for the same duration; speed-up = plant ticks
   per wall second / 200 (the plant's own whole-run tick rate).
 
@@ -60,6 +61,7 @@ def baseline_stack(path: Path, out: Path) -> Path:
     for node in stack['nodes'].values():
         node.pop('scheduling', None)
         node.setdefault('parameters', {})['executor'] = 'single'
+    stack['nodes']['mpc']['parameters']['prepare_thread'] = False
     out.write_text(yaml.safe_dump(data, sort_keys=False))
     return out
 

@@ -161,7 +161,8 @@ class RecorderNode(Node):
         self.create_timer(p['flush_period'], self._flush, clock=steady)
         self.create_timer(p['diagnostics_period'], self._diagnostics, clock=steady)
         self.create_timer(p['discovery_period'], self._discover, clock=steady)
-        self.get_logger().info(f'recording {len(topics)} topics to {self.output}')
+        self.get_logger().info(f'recording {len(topics)} topics to {self.output} '
+                               f'(executor {self.executor_kind})')
 
     def _params(self) -> dict:
         def desc(text: str, ptype: int, lo=None, hi=None, step=None, read_only=True):

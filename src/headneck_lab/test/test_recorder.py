@@ -141,6 +141,7 @@ def test_records_every_message_and_closes_on_sigint(ros, tmp_path, executor):
     pub_times = [m.publish_time_ns for m in acc]
     assert pub_times == [k * 5_000_000 for k in range(n)]  # publish_time = header stamp
     assert 'drops 0' in log
+    assert f'(executor {executor})' in log
     for line in log.splitlines():  # received == written on every topic
         if line.startswith('[recorder] /'):
             words = line.split()

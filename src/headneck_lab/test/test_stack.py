@@ -1,6 +1,7 @@
 """Stack YAML loading: the shipped stack parses; bad files name the file and the field."""
 
 import ctypes
+import fnmatch
 import os
 from pathlib import Path
 import threading
@@ -10,6 +11,7 @@ import pytest
 from headneck_lab.launcher import (
     apply_scheduling, apply_thread_cpus, make_plan, plant_speed_up, substitute)
 from headneck_lab.stack import load_stack, RECORDER, Scheduling, StackError
+from headneck_mpc.background import THREAD_NAME
 
 CONFIG = Path(__file__).resolve().parents[3] / 'config'
 PR_SET_NAME = 15
@@ -113,7 +115,11 @@ def test_shipped_stack_schedules_the_tick_path_apart():
     assert st.nodes['player'].scheduling.cpus == [0]
     assert st.scheduling == Scheduling(nice=10, cpus=[0])  # the launcher itself
     assert st.nodes['plant'].scheduling.threads == {'dds.asyn*': [0]}
-    assert st.nodes['mpc'].scheduling.threads == {'dds.asyn*': [0], 'mpc.prepare': [0]}
+    mpc_threads = st.nodes['mpc'].scheduling.threads
+    assert mpc_threads['dds.asyn*'] == [0]
+    # the preparation thread's name (headneck_mpc.background) is one the stack moves to CPU 0
+    assert [cpus for pat, cpus in mpc_threads.items() if fnmatch.fnmatchcase(THREAD_NAME, pat)
+            ] == [[0]]
     profiles = Path(st.environment['FASTRTPS_DEFAULT_PROFILES_FILE'])
     assert profiles == CONFIG / 'fastdds_profiles.xml' and profiles.is_file()
 

@@ -14,17 +14,20 @@ from typing import Callable, Optional
 
 THREAD_NAME = 'mpc.prepare'
 """OS thread name (Linux ``comm``, at most 15 characters) of the preparation thread."""
+START_TIMEOUT = 5.0
+"""s, our choice: the thread must be running (and named) within this long."""
 
 
 def set_thread_name(name: str) -> bool:
     """Give the calling thread the OS name ``name`` (Linux /proc/self/task/<tid>/comm);
-    False where that is not possible (other systems): the thread keeps its inherited name."""
+    False where there is no such file (other systems): the thread keeps its inherited name."""
+    path = f'/proc/self/task/{threading.get_native_id()}/comm'
     try:
-        with open(f'/proc/self/task/{threading.get_native_id()}/comm', 'w') as f:
+        with open(path, 'w') as f:
             f.write(name[:15])
-        return True
-    except OSError:
+    except FileNotFoundError:
         return False
+    return True
 
 
 class PreparationThread:
@@ -45,13 +48,16 @@ class PreparationThread:
         started = threading.Event()
 
         def run() -> None:
-            self.named = set_thread_name(name)
-            started.set()
+            try:
+                self.named = set_thread_name(name)
+            finally:
+                started.set()
             self._run()
 
         self._thread = threading.Thread(target=run, name=name, daemon=True)
         self._thread.start()
-        started.wait()
+        if not started.wait(START_TIMEOUT):
+            raise RuntimeError(f'preparation thread did not start within {START_TIMEOUT} s')
 
     def _run(self) -> None:
         while True:
@@ -81,6 +87,8 @@ class PreparationThread:
             RuntimeError: the previous one has not finished (call :meth:`wait` first).
         """
         with self._cv:
+            if self._error is not None:
+                raise self._error
             if self._pending:
                 raise RuntimeError('preparation submitted while the previous one runs')
             if self._stop:
@@ -93,18 +101,22 @@ class PreparationThread:
 
         Raises:
             TimeoutError: not done within ``timeout`` s.
-            Exception: what the preparation raised (once).
+            Exception: what a preparation raised; sticky (every later wait and submit raises
+                it too): the controller's linearization is half-written, so only a new
+                PreparationThread after ``controller.reset()`` may go on.
         """
         with self._cv:
             if not self._cv.wait_for(lambda: not self._pending, timeout):
                 raise TimeoutError(f'preparation not done after {timeout} s')
-            error, self._error = self._error, None
+            error = self._error
         if error is not None:
             raise error
 
-    def close(self, timeout: float = 1.0) -> None:
-        """Stop the thread (after the running preparation, if any)."""
+    def close(self, timeout: float = 1.0) -> bool:
+        """Stop the thread: a running preparation finishes, a submitted one that has not
+        started is dropped. Waits up to ``timeout`` s; True if the thread has ended."""
         with self._cv:
             self._stop = True
             self._cv.notify_all()
         self._thread.join(timeout)
+        return not self._thread.is_alive()

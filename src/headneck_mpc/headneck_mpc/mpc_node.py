@@ -25,8 +25,17 @@ then starts the preparation phase (outside the feedback latency): on the thread 
 before its feedback, or inline. No guard condition: the
 EventsExecutor (the default ``executor``) has none, and a direct call saves a wake-up. A
 state repeated with an already answered stamp (the lockstep plant re-sends a tick after a lost
-message) gets the same command again, without a new solve. In real time, when several
-complete states wait, only the newest is answered (the older ones are counted as skipped).
+message) gets the same command again, without a new solve.
+
+Real time, late states: a state is answered from the plan, without a solve, when a newer
+complete state is already held, or when it arrives after its deadline (the node clock is past
+its stamp + dt: the plant has applied the previous command for that tick and published the next
+state) and the previous answer was a solve. The plan answer is the torque the last solution
+planned for that tick (``planned_torque``: the budget-overrun fallback's plan), published with
+the state's stamp, counted ``answered_from_plan``. So every state gets a command, a backlog
+after a stall costs ~0.1 ms per state instead of a solve each, and at least every second
+answer is solved. Without a plan (before the first solve, or beyond the horizon) an older
+state is counted ``skipped`` and a late newest one is solved.
 
 Everything expensive (model, code generation, compilation, loading) happens in the
 constructor. A bad parameter or settings file: error log and exit code 2.
@@ -54,7 +63,8 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from headneck_plant.codegen import CodegenError
-from headneck_plant.conventions import JOINT_NAMES, N_Q, N_STATE, TRUNK_FRAME, WORLD_FRAME
+from headneck_plant.conventions import (
+    JOINT_NAMES, MAX_ANGULAR_ACCEL, MAX_LINEAR_ACCEL, N_Q, N_STATE, TRUNK_FRAME, WORLD_FRAME)
 from headneck_plant.model import BodyConfigError
 from headneck_plant.node_common import (
     DATA_QOS, declare_executor, declare_topic, diagnostic_array, diagnostic_status,
@@ -79,15 +89,21 @@ PREPARE_WAIT = 1.0
 """s, our choice: a preparation (~0.85 ms) not finished after this long means its thread is
 stuck; the tick raises (the node exits with an error rather than answer from a half-written
 linearization)."""
+PREPARE_LATE_MS = 0.1
+"""ms, our choice: a tick that waited longer than this for its preparation counts as
+``prepare_late`` (normally the preparation ends ~3 ms before the next state)."""
 PENDING_KEPT = 50
 """States/perturbations kept while waiting for their partners (ours: 0.25 s of ticks)."""
 
-REALTIME_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+REALTIME_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                                 reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.VOLATILE)
-"""Real time, joint states and odometry: only the newest state is worth answering; a deeper
-queue lets a briefly slow MPC fall behind by the whole queue (measured: 10 x 5 ms = 50 ms,
-every command stale). Lockstep keeps DATA_QOS (one state in flight, nothing is dropped)."""
+"""Real time, joint states and odometry: 10 ticks (50 ms, our choice: covers the ~19 ms VM
+pauses seen here) so that no state is dropped unseen; a state that waited past its deadline
+is answered from the plan (see the module docstring), so a backlog costs no solves. (Depth 1
+dropped states: no command at all for that tick. Depth 10 with a solve per state let a briefly
+slow MPC fall behind by the whole queue: measured 50 ms, every command stale.) Lockstep keeps
+DATA_QOS (one state in flight)."""
 
 PREDICTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                             reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -119,15 +135,22 @@ class MpcNode(Node):
         else:
             self.controller = ConvergedController(self.settings, dynamics)
         self.preparation = (PreparationThread(self.controller.prepare)
-                            if self.prepare_thread else None)
+                            if self.prepare_thread and self.mode == 'rti' else None)
+        """The preparation thread (None: inline, or mode converged, which prepares nothing)."""
+        self.prepare_wait_ms = 0.0
+        """Longest wait (ms) of a tick for its preparation to finish (diagnostics)."""
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
 
         self._joint: 'OrderedDict[int, np.ndarray]' = OrderedDict()   # stamp -> [q, qd]
         self._trunk: 'OrderedDict[int, np.ndarray]' = OrderedDict()   # stamp -> x[12:24]
         self._accel: 'OrderedDict[int, np.ndarray]' = OrderedDict()   # stamp -> d
         self._last_answered: Optional[Tuple[int, np.ndarray]] = None
-        self.counts: Dict[str, int] = {'answered': 0, 'repeated': 0, 'skipped': 0,
-                                       'rejected': 0, 'stale_perturbation': 0}
+        self.counts: Dict[str, int] = {'answered': 0, 'answered_from_plan': 0, 'repeated': 0,
+                                       'skipped': 0, 'rejected': 0, 'stale_perturbation': 0,
+                                       'prepare_late': 0}
+        self._last_solved: Optional[int] = None
+        """Stamp (ns) of the last state answered by a solve (make_step)."""
+        self._last_was_solve = True
         self._reject_loggers: Dict[str, object] = {}
         self._diag_marks = (0, 0)
 
@@ -167,10 +190,10 @@ class MpcNode(Node):
         self.perturbation_max_age = p('perturbation_max_age', 0.05, parameter_descriptor(
             's, realtime: a perturbation older than the state by more than this is stale (our '
             'choice: 10 ticks, as the plant)', d, fmin=1e-4, fmax=10.0)).value
-        self.max_linear_accel = p('max_linear_accel', 50.0, parameter_descriptor(
+        self.max_linear_accel = p('max_linear_accel', MAX_LINEAR_ACCEL, parameter_descriptor(
             'm/s^2, a perturbation with |a| above it is rejected (as the plant: our choice, '
             '5 g)', d, fmin=1e-3, fmax=1e6)).value
-        self.max_angular_accel = p('max_angular_accel', 100.0, parameter_descriptor(
+        self.max_angular_accel = p('max_angular_accel', MAX_ANGULAR_ACCEL, parameter_descriptor(
             'rad/s^2, a perturbation with |alpha| above it is rejected (as the plant: our '
             'choice)', d, fmin=1e-3, fmax=1e6)).value
         self.diagnostics_rate = p('diagnostics_rate', 1.0, parameter_descriptor(
@@ -307,39 +330,84 @@ class MpcNode(Node):
             self.counts['repeated'] += 1
             del self._joint[stamp], self._trunk[stamp]
             return
-        candidates = complete if self.lockstep else complete[-1:]
-        for stamp in candidates:
-            d = self._perturbation_for(stamp)
-            if d is None:
-                return        # wait for the perturbation (lockstep: exactly this stamp)
-            self._answer(stamp, d)
+        if self.lockstep:
+            for stamp in complete:
+                d = self._perturbation_for(stamp)
+                if d is None:
+                    return    # wait for exactly this stamp's perturbation
+                self._answer(stamp, d)
+            return
+        newest = complete[-1]
+        d = self._perturbation_for(newest)
+        if d is None:
+            return            # wait for a perturbation (the older states wait too)
+        for stamp in complete[:-1]:
+            if not self._answer_from_plan(stamp):
+                self.counts['skipped'] += 1
+                self._drop_through(stamp)
+        late = self.get_clock().now().nanoseconds > newest + self.dt_ns
+        if late and self._last_was_solve and self._answer_from_plan(newest):
+            return
+        self._answer(newest, d)
 
-    def _prepared(self) -> None:
-        """Wait for the preparation thread's current preparation (if any) to finish."""
-        if self.preparation is not None:
-            self.preparation.wait(PREPARE_WAIT)
+    def _drop_through(self, stamp: int) -> None:
+        """Forget the held states up to ``stamp`` and the perturbations older than the one
+        that answered it (the newest not newer than ``stamp``: real time may use it again)."""
+        for buf in (self._joint, self._trunk):
+            for s in [s for s in buf if s <= stamp]:
+                del buf[s]
+        older = [s for s in self._accel if s <= stamp]
+        for s in older[:-1]:
+            del self._accel[s]
+
+    def _answer_from_plan(self, stamp: int) -> bool:
+        """Real time: answer state ``stamp`` with the torque the last solution planned for it
+        (no solve); False (nothing sent) without a plan for that tick."""
+        if self._last_solved is None:
+            return False
+        self._wait_prepared()   # the plan is the controller's: read it between phases
+        tau = self.controller.planned_torque((stamp - self._last_solved) // self.dt_ns)
+        if tau is None:
+            return False
+        self.pub_cmd.publish(joint_state_message(stamp, None, None, tau))
+        self._last_answered = (stamp, tau)
+        self._last_was_solve = False
+        self.counts['answered_from_plan'] += 1
+        self._drop_through(stamp)
+        return True
+
+    def _wait_prepared(self) -> None:
+        """Wait for the preparation thread's current preparation (if any) to finish; a wait
+        above PREPARE_LATE_MS is counted ``prepare_late`` (it delays the command and is not
+        part of the controller's feedback_ms)."""
+        if self.preparation is None or not self.preparation.busy:
+            return
+        t0 = self.steady.now().nanoseconds
+        self.preparation.wait(PREPARE_WAIT)
+        waited = (self.steady.now().nanoseconds - t0) / 1e6
+        self.prepare_wait_ms = max(self.prepare_wait_ms, waited)
+        if waited > PREPARE_LATE_MS:
+            self.counts['prepare_late'] += 1
 
     def _answer(self, stamp: int, d: np.ndarray) -> None:
         x = np.empty(N_STATE)
         x[:2 * N_Q] = self._joint[stamp]
         x[2 * N_Q:] = self._trunk[stamp]
-        self._prepared()
+        self._wait_prepared()
         tau = self.controller.make_step(x, d)
         self.pub_cmd.publish(joint_state_message(stamp, None, None, tau))
-        prediction = self._prediction(stamp) if self.pub_pred is not None else None
         if self.preparation is not None:
             self.preparation.submit()
         else:
             self.controller.prepare()
+        # last_solution is the plan of this step: the preparation shifts and linearizes the
+        # trajectory (w, b) but never touches the plan, so reading it now is safe
+        prediction = self._prediction(stamp) if self.pub_pred is not None else None
         self._last_answered = (stamp, tau)
+        self._last_solved = stamp
+        self._last_was_solve = True
         self.counts['answered'] += 1
-        for buf in (self._joint, self._trunk):
-            for s in [s for s in buf if s <= stamp]:
-                if s < stamp and buf is self._joint and s in self._trunk:
-                    self.counts['skipped'] += 1
-                del buf[s]
-        for s in [s for s in self._accel if s < stamp]:
-            del self._accel[s]
+        self._drop_through(stamp)
         if prediction is not None:
             self.pub_pred.publish(prediction)
         self._last_answer_ns = self.steady.now().nanoseconds
@@ -378,14 +446,15 @@ class MpcNode(Node):
             self._diag_due = True
 
     def _on_diagnostics(self) -> None:
-        self._prepared()   # the statistics are the controller's: read them between phases
+        self._wait_prepared()   # the statistics are the controller's: read them between phases
         st = self.controller.stats
         summary = st.summary()
         fails = st.qp_failures + st.nonfinite + st.budget_overruns
         new_fail = fails - self._diag_marks[0]
         new_rej = self.counts['rejected'] - self._diag_marks[1]
         self._diag_marks = (fails, self.counts['rejected'])
-        values = {**summary, **self.counts, 'status': st.status, 'mode': self.mode,
+        values = {**summary, **self.counts, 'prepare_wait_max_ms': self.prepare_wait_ms,
+                  'status': st.status, 'mode': self.mode,
                   'clock': 'lockstep' if self.lockstep else 'realtime'}
         message = (f'{self.counts["answered"]} answered, status {st.status}, feedback p99 '
                    f'{summary["feedback_ms_p99"]:.3f} ms')

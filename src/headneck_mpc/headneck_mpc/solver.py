@@ -563,6 +563,18 @@ class RtiController:
             self._have_traj = False   # no usable plan or linearization: cold start next tick
         return np.zeros(NU)
 
+    def planned_torque(self, ticks: int) -> Optional[np.ndarray]:
+        """Torques (6, N m) the current plan gives ``ticks`` ticks after the state of the last
+        :meth:`make_step` (0 = the torque it returned when that step was 'ok'), within the
+        bounds; None without a plan or beyond the horizon. Reads only; the plan is the one the
+        budget-overrun fallback answers from."""
+        if self._plan is None or ticks < 0:
+            return None
+        i = self._plan_age + ticks
+        if i >= self.settings.horizon:
+            return None
+        return np.clip(self._plan[self.layout.u_index[i]], self._tau_lo, self._tau_hi)
+
     @property
     def last_solution(self) -> Optional[Tuple[np.ndarray, np.ndarray]]:
         """(X (N+1, 12), U (N, 6)) of the last successful QP step, or None."""
@@ -615,6 +627,13 @@ class ConvergedController:
 
     def prepare(self) -> None:
         """No preparation phase (everything happens in make_step); kept for the common API."""
+
+    def planned_torque(self, ticks: int) -> Optional[np.ndarray]:
+        """As :meth:`RtiController.planned_torque`, from the last converged solution."""
+        if self.last_solution is None or not 0 <= ticks < self.settings.horizon:
+            return None
+        return np.clip(self.last_solution[1][ticks], self.settings.tau_min,
+                       self.settings.tau_max)
 
     def set_weights(self, **weights: object) -> None:
         """As :meth:`RtiController.set_weights`."""

@@ -2,6 +2,7 @@
 
 from dataclasses import replace
 import math
+import os
 import time
 
 import numpy as np
@@ -14,14 +15,14 @@ from headneck_mpc.ocp import load_mpc_settings, prediction_dynamics
 from headneck_mpc.solver import RtiController
 
 
-def test_wait_returns_after_the_preparation_and_errors_reach_the_caller():
+def test_wait_returns_after_the_preparation_and_errors_stick():
     log = []
 
     def prepare():
         time.sleep(0.02)
         log.append('prepared')
-        if len(log) == 2:
-            raise ValueError('second preparation fails')
+        if len(log) == 3:
+            raise ValueError('third preparation fails')
 
     worker = PreparationThread(prepare)
     try:
@@ -33,27 +34,30 @@ def test_wait_returns_after_the_preparation_and_errors_reach_the_caller():
         worker.wait(1.0)
         assert log == ['prepared'] and not worker.busy
         worker.submit()
-        with pytest.raises(ValueError, match='second preparation fails'):
-            worker.wait(1.0)
-        worker.wait(1.0)                       # the error is reported once
-        worker.submit()
         with pytest.raises(TimeoutError):
             worker.wait(0.001)
         worker.wait(1.0)
+        worker.submit()
+        with pytest.raises(ValueError, match='third preparation fails'):
+            worker.wait(1.0)
+        with pytest.raises(ValueError):        # sticky: the linearization is half-written
+            worker.wait(1.0)
+        with pytest.raises(ValueError):
+            worker.submit()
+        assert len(log) == 3
     finally:
-        worker.close()
+        assert worker.close()
 
 
+@pytest.mark.skipif(not os.path.isdir('/proc/self/task'), reason='Linux /proc only')
 def test_the_thread_has_its_os_name():
     worker = PreparationThread(lambda: None)
     try:
-        if not worker.named:
-            pytest.skip('no /proc/self/task/<tid>/comm here')
-        tid = worker._thread.native_id
-        with open(f'/proc/self/task/{tid}/comm') as f:
+        assert worker.named
+        with open(f'/proc/self/task/{worker._thread.native_id}/comm') as f:
             assert f.read().strip() == THREAD_NAME
     finally:
-        worker.close()
+        assert worker.close()
 
 
 def test_threaded_preparation_gives_the_inline_results():

@@ -143,6 +143,24 @@ def test_fallback_on_injected_failures_and_recovery(ctrl, dyn):
     assert abs(x[0]) < 0.1 and abs(x[6]) < 0.05   # loop survived and still stabilizes
 
 
+def test_planned_torque_follows_the_plan_and_its_age(ctrl):
+    x = np.zeros(24)
+    x[0] = 0.05
+    assert ctrl.planned_torque(1) is None            # no plan before the first step
+    u = ctrl.make_step(x, np.zeros(6))
+    us = ctrl.last_solution[1]
+    np.testing.assert_array_equal(ctrl.planned_torque(0), u)
+    for k in (1, 5, len(us) - 1):
+        np.testing.assert_array_equal(ctrl.planned_torque(k), np.clip(us[k], -20.0, 20.0))
+    assert ctrl.planned_torque(len(us)) is None and ctrl.planned_torque(-1) is None
+    ctrl.prepare()
+    ctrl.inject_fault('qp_failure')                  # answered from the plan, now 1 tick old
+    u1 = ctrl.make_step(x, np.zeros(6))
+    np.testing.assert_array_equal(u1, us[1])
+    np.testing.assert_array_equal(ctrl.planned_torque(1), us[2])
+    assert ctrl.planned_torque(len(us) - 1) is None
+
+
 def test_zero_torque_when_no_plan_left(ctrl):
     x = np.zeros(24)
     ctrl.inject_fault('qp_failure')   # first call: no previous plan

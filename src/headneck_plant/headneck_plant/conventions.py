@@ -74,3 +74,11 @@ TRUNK_FRAME = 'trunk'
 LINK1_FRAME = 'link1'
 LINK2_FRAME = 'link2'
 HEAD_FRAME = 'head'
+
+
+MAX_LINEAR_ACCEL = 50.0
+"""m/s^2, default bound on |a| of /trunk/accel in plant and MPC (our choice: 5 g, far above
+vehicle manoeuvres; both nodes reject above it, so in lockstep neither waits for a d_k the other
+refused)."""
+MAX_ANGULAR_ACCEL = 100.0
+"""rad/s^2, default bound on |alpha| of /trunk/accel in plant and MPC (our choice)."""

@@ -66,7 +66,8 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from headneck_plant.codegen import CodegenError
-from headneck_plant.conventions import N_Q, N_STATE, TRUNK_FRAME, WORLD_FRAME
+from headneck_plant.conventions import (
+    MAX_ANGULAR_ACCEL, MAX_LINEAR_ACCEL, N_Q, N_STATE, TRUNK_FRAME, WORLD_FRAME)
 from headneck_plant.integrator import IntegratorSettings
 from headneck_plant.model import BodyConfigError, load_body
 from headneck_plant.node_common import (
@@ -236,9 +237,9 @@ class PlantNode(Node):
         self.max_torque = p('max_torque', 100.0, parameter_descriptor(
             'N m, per joint: larger commands are rejected (our choice, far above the MPC '
             'bounds of +-20 N m)', d, fmin=1e-3, fmax=1e6)).value
-        self.max_linear_accel = p('max_linear_accel', 50.0, parameter_descriptor(
+        self.max_linear_accel = p('max_linear_accel', MAX_LINEAR_ACCEL, parameter_descriptor(
             'm/s^2, |a| above it is rejected (our choice, 5 g)', d, fmin=1e-3, fmax=1e6)).value
-        self.max_angular_accel = p('max_angular_accel', 100.0, parameter_descriptor(
+        self.max_angular_accel = p('max_angular_accel', MAX_ANGULAR_ACCEL, parameter_descriptor(
             'rad/s^2, |alpha| above it is rejected (our choice)', d, fmin=1e-3,
             fmax=1e6)).value
         self.perturbation_max_age = p('perturbation_max_age', 0.05, parameter_descriptor(
