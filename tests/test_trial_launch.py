@@ -153,6 +153,12 @@ def test_realtime_trial_four_nodes(tmp_path):
     # the samples of late timer callbacks late, in order)
     assert n.ticks_covered['/headneck/joint_states'] == ticks, n
     assert n.ticks_covered['/trunk/accel'] == ticks, n
+    # and its command: the MPC answers late states from its plan instead of skipping them
+    # (a state is lost only if the MPC stalls longer than its 10-deep queue, 50 ms)
+    assert n.ticks_covered['/headneck/torque_cmd'] == ticks, n
+    # the MPC's preparation thread was moved off the tick CPU before the trial ran
+    placed = out.find("thread(s) 'mpc.prepare'")
+    assert 0 <= placed < out.find('topics matched after'), out
     fraction = misses / ticks if ticks else 1.0
     rate = n.plant_number('run_tick_rate_hz')
     print(f'realtime: {ticks} ticks, {rate:.2f} Hz, deadline misses {100 * fraction:.2f} %, '

@@ -357,6 +357,10 @@ def _thread_name(pid: int, tid: int) -> str:
         return ''
 
 
+NO_SUCH_THREAD = 'no thread of that name'
+"""End of the :func:`apply_thread_cpus` warning for a pattern that matches no thread."""
+
+
 def apply_thread_cpus(pid: int, sched: Scheduling,
                       allowed: Optional[Set[int]] = None) -> Tuple[List[str], List[str]]:
     """Move the threads of ``pid`` whose name matches a :attr:`Scheduling.threads` pattern to
@@ -383,7 +387,7 @@ def apply_thread_cpus(pid: int, sched: Scheduling,
             done.append(f'{len(moved)} thread(s) {pattern!r} ({", ".join(sorted(set(moved)))}) '
                         f'on cpus {cpus}')
         else:
-            warnings.append(f'threads {pattern!r}: no thread of that name')
+            warnings.append(f'threads {pattern!r}: {NO_SUCH_THREAD}')
     return done, warnings
 
 
@@ -452,9 +456,12 @@ class Trial:
         self.failures: List[str] = []
         self.shm: Dict[str, List[str]] = {}
         self.recorder_ready_at: Optional[float] = None
+        """monotonic time of the recorder's ready message (None before)."""
         self.executor = None
         self.finished_before_match = False
-        """monotonic time of the recorder's ready message (None before)."""
+        self._threads_pending: Set[str] = set()
+        """Nodes whose named threads (Scheduling.threads) are not all placed yet."""
+        self._allowed: Optional[Set[int]] = None
 
     def _request_stop(self, signum, _frame) -> None:
         self.stop_requested = signal.Signals(signum).name
@@ -499,18 +506,13 @@ class Trial:
             gc.freeze()
             print(f'[trial] {self.plan.mode}: {len(self.procs)} nodes started '
                   f'(logs in {self.plan.log_dir})', flush=True)
+            self._threads_pending = {k for k in self.procs
+                                     if self.plan.stack.nodes[k].scheduling.threads}
+            self._allowed = allowed
             if not self._wait_matched(node):
                 code = EXIT_NODE_FAILED
             else:
-                for key, p in self.procs.items():
-                    done, warns = apply_thread_cpus(p.popen.pid,
-                                                    self.plan.stack.nodes[key].scheduling,
-                                                    allowed)
-                    for text in done:
-                        print(f'[trial] {key}: {text}', flush=True)
-                    for text in warns:
-                        print(f'[trial] warning: {key}: scheduling not applied: {text}',
-                              flush=True)
+                self._schedule_threads(final=True)
                 t_run = time.monotonic()
                 self.shm = {k: shm_mapped(p.popen.pid) for k, p in self.procs.items()}
                 rec = ('' if self.recorder_ready_at is None else
@@ -597,11 +599,32 @@ class Trial:
                        f'{w.publisher}'
         return None
 
+    def _schedule_threads(self, final: bool = False) -> None:
+        """Move the named threads of each node (``Scheduling.threads``) as soon as all of
+        them exist: polled during start-up, so that it happens before the plant's tick 0 (the
+        plant starts on its own matches, which this process may see a second or two later;
+        moved after tick 0, the MPC's preparation thread shared CPU 1 with the round trip for
+        those seconds: 36 misses in the first 2 s of a run). ``final``: apply what exists and
+        warn about patterns that match no thread."""
+        for key in sorted(self._threads_pending):
+            done, warns = apply_thread_cpus(self.procs[key].popen.pid,
+                                            self.plan.stack.nodes[key].scheduling,
+                                            self._allowed)
+            if not final and any(w.endswith(NO_SUCH_THREAD) for w in warns):
+                continue    # a thread is not there yet: again at the next poll
+            self._threads_pending.discard(key)
+            for text in done:
+                print(f'[trial] {key}: {text}', flush=True)
+            for text in warns:
+                print(f'[trial] warning: {key}: scheduling not applied: {text}', flush=True)
+
     def _wait_matched(self, node) -> bool:
         deadline = time.monotonic() + self.plan.stack.startup_timeout
         problem: Optional[str] = 'not checked yet'
         while True:
             self.executor.spin_once(timeout_sec=POLL_PERIOD)
+            if self._threads_pending:
+                self._schedule_threads()
             dead = self._dead()
             if dead and all(_plant_finished(p) for p in dead):
                 # the plant starts on its own matches, which this process may see later
