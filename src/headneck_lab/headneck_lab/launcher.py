@@ -514,7 +514,8 @@ class Trial:
             else:
                 self._schedule_threads(final=True)
                 t_run = time.monotonic()
-                self.shm = {k: shm_mapped(p.popen.pid) for k, p in self.procs.items()}
+                if not self.shm:
+                    self._snapshot_shm()    # no named threads to place: not taken yet
                 rec = ('' if self.recorder_ready_at is None else
                        f', recorder matched on {len(ready_topics(self.plan))} topics after '
                        f'{self.recorder_ready_at - t_start:.1f} s')
@@ -528,6 +529,7 @@ class Trial:
                 code = self._run_trial(node, t_run)
         finally:
             t_end = time.monotonic()
+            self._snapshot_shm()    # the trial is over: reading the maps can stall no tick
             self._stop_all()
             if self.executor is not None:
                 self.executor.shutdown()
@@ -599,6 +601,16 @@ class Trial:
                        f'{w.publisher}'
         return None
 
+    def _snapshot_shm(self) -> None:
+        """Add the Fast DDS segments each live node has mapped to ``self.shm``. Reading
+        /proc/<pid>/maps (~1000 lines, 1-7 ms here) holds the node's memory-map lock, which
+        stalls its allocations: done before tick 0 and after the run, never during it (taken
+        when the launcher saw the last match, ~2.1 s after tick 0, it cost 2-3 misses at tick
+        ~414 in several runs)."""
+        for k, p in self.procs.items():
+            if p.popen.poll() is None:
+                self.shm[k] = sorted(set(self.shm.get(k, [])) | set(shm_mapped(p.popen.pid)))
+
     def _schedule_threads(self, final: bool = False) -> None:
         """Move the named threads of each node (``Scheduling.threads``) as soon as all of
         them exist: polled during start-up, so that it happens before the plant's tick 0 (the
@@ -617,6 +629,8 @@ class Trial:
                 print(f'[trial] {key}: {text}', flush=True)
             for text in warns:
                 print(f'[trial] warning: {key}: scheduling not applied: {text}', flush=True)
+            if not self._threads_pending:
+                self._snapshot_shm()    # every node is up (it has its threads), tick 0 not yet
 
     def _wait_matched(self, node) -> bool:
         deadline = time.monotonic() + self.plan.stack.startup_timeout
