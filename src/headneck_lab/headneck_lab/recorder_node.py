@@ -48,8 +48,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from std_msgs.msg import Header
 
 from headneck_lab import bag
-from headneck_plant.node_common import (
-    declare_executor, DIAGNOSTICS_QOS, make_executor, prepare_for_ticks)
+from headneck_plant.node_common import declare_executor, DIAGNOSTICS_QOS, spin
 
 KNOWN_TYPES = {
     '/trunk/accel': 'geometry_msgs/msg/AccelStamped',
@@ -81,8 +80,6 @@ READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 that matches later still gets it."""
 
 DEFAULT_READY_TOPIC = '/headneck/recorder_ready'
-SPIN_TIMEOUT = 0.1
-"""s, executor spin_once timeout (only bounds how fast Ctrl-C is noticed)."""
 
 
 @dataclass
@@ -354,11 +351,7 @@ def main(args: Optional[List[str]] = None) -> None:
     code = 0
     try:
         node = RecorderNode()
-        prepare_for_ticks()
-        executor = make_executor(node.executor_kind)
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+        spin(node, node.executor_kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException, bag.BagError) as exc:

@@ -52,7 +52,8 @@ class StackError(ValueError):
 class Scheduling:
     """How the launcher schedules a node process (Linux). ``nice`` and ``cpus`` are applied
     right after the start, before the interpreter has started any thread, so every thread
-    inherits them; ``threads`` once the graph has matched (the DDS threads exist by then).
+    inherits them; ``threads`` during start-up, as soon as every named thread exists (before
+    the plant's tick 0; whatever is still missing when the graph has matched is warned about).
 
     Attributes:
         nice: niceness -20..19 (None: inherited). Raising it needs no privilege; lowering it

@@ -22,8 +22,8 @@ than ``perturbation_max_age``. Subscription callbacks validate (finite, in range
 store; the callback that completes a state's inputs then runs the tick, which solves, publishes,
 then starts the preparation phase (outside the feedback latency): on the thread ``mpc.prepare``
 (:mod:`headneck_mpc.background`, parameter ``prepare_thread``), which the next tick waits for
-before its feedback, or inline. No guard condition: the
-EventsExecutor (the default ``executor``) has none, and a direct call saves a wake-up. A
+before its feedback, or inline. No guard condition: the EventsExecutor (the default
+``executor``) has none, and a direct call saves a wake-up. A
 state repeated with an already answered stamp (the lockstep plant re-sends a tick after a lost
 message) gets the same command again, without a new solve.
 
@@ -69,8 +69,8 @@ from headneck_plant.model import BodyConfigError
 from headneck_plant.node_common import (
     DATA_QOS, declare_executor, declare_topic, diagnostic_array, diagnostic_status,
     DIAGNOSTICS_QOS, finite_vector, joint_state_arrays, joint_state_message, level_for,
-    make_executor, MessageError, ns_to_stamp, parameter_descriptor, prepare_for_ticks,
-    PUBLISHER_QOS, stamp_to_ns, trunk_state_from_odometry)
+    MessageError, ns_to_stamp, parameter_descriptor, PUBLISHER_QOS, spin, stamp_to_ns,
+    trunk_state_from_odometry)
 from headneck_plant.resources import config_path
 from headneck_mpc.background import PreparationThread
 from headneck_mpc.ocp import load_mpc_settings, MpcConfigError, prediction_dynamics
@@ -79,8 +79,6 @@ from headneck_mpc.solver import ConvergedController, RtiController, SolverBuildE
 NODE_NAME = 'headneck_mpc'
 MODES = ('rti', 'converged')
 EXIT_CONFIG = 2
-SPIN_TIMEOUT = 0.1
-"""s, executor spin_once timeout (only bounds how fast Ctrl-C is noticed)."""
 DIAG_IDLE_NS = 100_000_000
 """ns, our choice (20 ticks): without an answer for this long the node is idle and publishes
 its diagnostics from the timer; otherwise after the next answer, outside the feedback path
@@ -149,8 +147,8 @@ class MpcNode(Node):
                                        'skipped': 0, 'rejected': 0, 'stale_perturbation': 0,
                                        'prepare_late': 0}
         self._last_solved: Optional[int] = None
-        """Stamp (ns) of the last state answered by a solve (make_step)."""
-        self._last_was_solve = True
+        """Stamp (ns) of the last state answered by a solve (make_step); the last answer was
+        from the plan when it differs from ``_last_answered``'s."""
         self._reject_loggers: Dict[str, object] = {}
         self._diag_marks = (0, 0)
 
@@ -346,7 +344,9 @@ class MpcNode(Node):
                 self.counts['skipped'] += 1
                 self._drop_through(stamp)
         late = self.get_clock().now().nanoseconds > newest + self.dt_ns
-        if late and self._last_was_solve and self._answer_from_plan(newest):
+        last_was_solve = (self._last_answered is None
+                          or self._last_answered[0] == self._last_solved)
+        if late and last_was_solve and self._answer_from_plan(newest):
             return
         self._answer(newest, d)
 
@@ -371,7 +371,6 @@ class MpcNode(Node):
             return False
         self.pub_cmd.publish(joint_state_message(stamp, None, None, tau))
         self._last_answered = (stamp, tau)
-        self._last_was_solve = False
         self.counts['answered_from_plan'] += 1
         self._drop_through(stamp)
         return True
@@ -405,7 +404,6 @@ class MpcNode(Node):
         prediction = self._prediction(stamp) if self.pub_pred is not None else None
         self._last_answered = (stamp, tau)
         self._last_solved = stamp
-        self._last_was_solve = True
         self.counts['answered'] += 1
         self._drop_through(stamp)
         if prediction is not None:
@@ -477,11 +475,7 @@ def main(args: Optional[List[str]] = None) -> None:
             rclpy.logging.get_logger(NODE_NAME).error(f'configuration error: {exc}')
             code = EXIT_CONFIG
         if node is not None:
-            prepare_for_ticks()
-            executor = make_executor(node.executor_kind)
-            executor.add_node(node)
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+            spin(node, node.executor_kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

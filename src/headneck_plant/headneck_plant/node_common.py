@@ -6,12 +6,13 @@ does not import this module.
 
 import gc
 import math
-from typing import Dict, Mapping, Optional, Sequence, Tuple
+from typing import Callable, Dict, Mapping, Optional, Sequence, Tuple
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 import numpy as np
+import rclpy
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType)
 from rclpy.executors import Executor, SingleThreadedExecutor
@@ -38,7 +39,7 @@ yet blocks in publish() (up to its max_blocking_time, 100 ms, per sample). Reade
 when the writer's heartbeat asks (Fast DDS default every 3 s; config/fastdds_profiles.xml
 makes it 100 ms for a trial's nodes), so with depth 10 the plant's publish stalled twice for
 335 ms in a real-time trial and the head fell. Readers keep their own depth (the MPC's
-real-time state queue is 1 deep)."""
+real-time state queue is 10 deep)."""
 
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
@@ -92,6 +93,21 @@ def make_executor(kind: str) -> Executor:
     if kind == 'events':
         return EventsExecutor()
     return SingleThreadedExecutor()
+
+
+SPIN_TIMEOUT = 0.1
+"""s, our choice: executor spin_once timeout in :func:`spin` (only bounds how fast Ctrl-C or
+``done`` is noticed)."""
+
+
+def spin(node, kind: str, done: Callable[[], bool] = lambda: False) -> None:
+    """The nodes' main loop: :func:`prepare_for_ticks`, then spin ``node`` on one executor of
+    ``kind`` (kept for the whole run) until rclpy shuts down or ``done()`` is true."""
+    prepare_for_ticks()
+    executor = make_executor(kind)
+    executor.add_node(node)
+    while rclpy.ok() and not done():
+        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
 
 
 def prepare_for_ticks() -> None:

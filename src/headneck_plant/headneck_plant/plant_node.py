@@ -72,9 +72,8 @@ from headneck_plant.integrator import IntegratorSettings
 from headneck_plant.model import BodyConfigError, load_body
 from headneck_plant.node_common import (
     DATA_QOS, declare_executor, declare_topic, diagnostic_array, diagnostic_status,
-    DIAGNOSTICS_QOS, joint_state_message, level_for, make_executor, ns_to_stamp,
-    parameter_descriptor, prepare_for_ticks, PUBLISHER_QOS, stamp_to_ns,
-    trunk_odometry_message)
+    DIAGNOSTICS_QOS, joint_state_message, level_for, ns_to_stamp, parameter_descriptor,
+    PUBLISHER_QOS, spin, stamp_to_ns, trunk_odometry_message)
 from headneck_plant.plant import (
     COMMAND, INPUT_KINDS, LatencyStats, PERTURBATION, PlantLimitError, PlantLoop, PlantSettings,
     REJECT_REASONS, reorder_joints, StartGate, TickStats)
@@ -97,8 +96,6 @@ START_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 """Plant start (one message): latched (transient local) so that a late or just-matched
 subscriber still gets it (no dependence on the first sample after matching surviving)."""
 
-SPIN_TIMEOUT = 0.1
-"""s, our choice: how often main() re-checks the exit flag while idle."""
 DIAG_IDLE_NS = 100_000_000
 """ns, our choice (20 ticks): real time without an accepted command for this long, the
 diagnostics are published from their timer; otherwise right after the next command, outside
@@ -664,11 +661,7 @@ def main(args: Optional[List[str]] = None) -> None:
             rclpy.logging.get_logger(NODE_NAME).error(f'configuration error: {exc}')
             code = EXIT_CONFIG
         if node is not None:
-            prepare_for_ticks()
-            executor = make_executor(node.executor_kind)
-            executor.add_node(node)
-            while rclpy.ok() and node.exit_code is None:
-                executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+            spin(node, node.executor_kind, done=lambda: node.exit_code is not None)
             if node.exit_code is not None:
                 code = node.exit_code
                 node.flush()
