@@ -1,6 +1,6 @@
 """Experimental (or simulated) trials: a documented CSV format, MCAP bag import, resampling.
 
-ROS-free (bags are read with :func:`headneck_bag.bag.read_decoded`; no rclpy).
+ROS-free (bags are read with :func:`headneck_common.bag_reader.read_decoded`; no rclpy).
 
 CSV format (``write_csv`` writes it, ``read_csv`` reads it)::
 
@@ -254,7 +254,7 @@ def read_mcap(path: Union[str, Path], dynamics: Optional[object] = None,
     head_twist angular y (equal at zero roll/yaw). Only stamps present on every used topic
     are kept.
     """
-    from headneck_bag.bag import mcap_files, read_decoded
+    from headneck_common.bag_reader import mcap_files, read_decoded
 
     path = Path(path)
     topics = {**BAG_TOPICS, **(topics or {})}

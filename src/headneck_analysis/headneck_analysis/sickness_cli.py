@@ -39,7 +39,7 @@ import numpy as np
 
 from headneck_analysis import sickness as sk
 from headneck_common.csvio import read_table
-from headneck_bag.bag import mcap_files, read_decoded
+from headneck_common.bag_reader import mcap_files, read_decoded
 from headneck_common.conventions import HEAD_IMU_TOPIC, TRUNK_IMU_TOPIC
 from headneck_common.user_input import run_cli, UserInputError
 
@@ -144,7 +144,8 @@ def _stamp(msg) -> int:
 
 
 def _read(bag: Path, topics: Sequence[str]) -> Dict[str, Dict[int, object]]:
-    """Messages by header stamp (ns) of each of ``topics`` (headneck_bag.bag.read_decoded)."""
+    """Messages by header stamp (ns) of each of ``topics``
+    (:func:`headneck_common.bag_reader.read_decoded`)."""
     out: Dict[str, Dict[int, object]] = {t: {} for t in topics}
     for topic, _, msg in read_decoded(bag, topics):
         out[topic][_stamp(msg)] = msg

@@ -1,10 +1,10 @@
 """The numbers of a finished trial, read from its bag (ROS-free).
 
-The bag is read with :func:`headneck_bag.bag.read_decoded`, the one reader of recorded trials
-(also the report's); the tests check the recorder's bags with independent readers
-(``rosbags``, ``mcap_ros2``). Ticks are told apart from the start gate's x_0 copies and the
-player's pre-roll by the plant's tick-0 stamp t0 (the latched ``/headneck/plant_start``;
-lockstep: 0): a message stamped >= t0 belongs to the trial.
+The bag is read with :func:`headneck_common.bag_reader.read_decoded`, the one reader of
+recorded bags (also the report's and the player's); the tests check the recorder's bags with
+independent readers (``rosbags``, ``mcap_ros2``). Ticks are told apart from the start gate's
+x_0 copies and the player's pre-roll by the plant's tick-0 stamp t0 (the latched
+``/headneck/plant_start``; lockstep: 0): a message stamped >= t0 belongs to the trial.
 
 Numbers (units in the names): messages per topic; per-tick topics counted from t0 (distinct
 stamps) and the ticks k = 0..n-1 of the run (n = the plant's last tick count) each topic holds
@@ -20,7 +20,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from headneck_bag.bag import read_decoded
+from headneck_common.bag_reader import read_decoded
 from headneck_common.conventions import TICK_STATUS_TOPIC
 
 TICK_TOPICS = ('/headneck/joint_states', '/headneck/torque_cmd', '/trunk/accel')
@@ -146,7 +146,7 @@ def _stamp_ns(msg) -> int:
 
 
 def read_trial(bag_dir: os.PathLike) -> TrialNumbers:
-    """Count a (closed or repaired) bag (:func:`headneck_bag.bag.read_decoded`); see
+    """Count a (closed or repaired) bag (:func:`headneck_common.bag_reader.read_decoded`); see
     :class:`TrialNumbers`."""
     out = TrialNumbers()
     stamps: Dict[str, List[int]] = {t: [] for t in TICK_TOPICS}
@@ -197,7 +197,7 @@ def _stamp_ns_header(header) -> int:
 def read_topics(bag_dir: os.PathLike,
                 topics: Sequence[str]) -> Dict[str, List[Tuple[int, object]]]:
     """(header stamp ns, decoded message) per topic in bag order (log time), read with
-    :func:`headneck_bag.bag.read_decoded` (for stamped types: every topic of
+    :func:`headneck_common.bag_reader.read_decoded` (for stamped types: every topic of
     docs/interfaces.md but /clock)."""
     out: Dict[str, List[Tuple[int, object]]] = {t: [] for t in topics}
     for topic, _, msg in read_decoded(bag_dir, list(topics)):

@@ -169,9 +169,9 @@ def test_bad_bags(tmp_path):
     _write_bag(frame, d, stamps, frame='trunk')
     with pytest.raises(ProfileError, match="frame_id 'trunk', expected world"):
         load_bag(frame)
-    with pytest.raises(ProfileError, match='no such bag'):
+    with pytest.raises(ProfileError, match='missing: no such file or directory'):
         load_bag(tmp_path / 'missing')
     junk = tmp_path / 'junk.mcap'
     junk.write_bytes(b'not an mcap file at all')
-    with pytest.raises(ProfileError, match='junk.mcap: cannot read as MCAP'):
+    with pytest.raises(ProfileError, match='junk.mcap: not an MCAP file'):
         load_bag(junk)
