@@ -33,7 +33,7 @@ setup(
         'console_scripts': [
             'simulate = headneck_analysis.simulator:main',
             'report = headneck_analysis.report:main',
-            'fit = headneck_analysis.fitting:main',
+            'fit = headneck_analysis.fit_cli:main',
             'sickness = headneck_analysis.sickness_cli:main',
             'sweep = headneck_analysis.sweep:main',
         ],

@@ -120,6 +120,7 @@ def test_fit_takes_horizon_and_dt_from_the_mpc_config(setup, tmp_path, monkeypat
     # Issue 10: the fit hard-coded horizon 25 and the default dt/substeps; it must build its
     # controllers from the MPC settings file (here horizon 12, substeps 2).
     from headneck_common.resources import config_path
+    import headneck_analysis.fit_objective as fit_objective
     import headneck_analysis.fitting as fitting
     text = config_path('mpc.yaml', 'headneck_mpc').read_text(encoding='utf-8')
     text = text.replace('horizon: 25', 'horizon: 12').replace('substeps: 1', 'substeps: 2')
@@ -127,13 +128,13 @@ def test_fit_takes_horizon_and_dt_from_the_mpc_config(setup, tmp_path, monkeypat
     cfg = tmp_path / 'mpc.yaml'
     cfg.write_text(text, encoding='utf-8')
     seen = []
-    real = fitting.closed_loop
+    real = fit_objective.closed_loop
 
     def spy(model, weights, horizon, *args, **kw):
         seen.append((horizon, model.dt, model.substeps))
         return real(model, weights, horizon, *args, **kw)
 
-    monkeypatch.setattr(fitting, 'closed_loop', spy)
+    monkeypatch.setattr(fit_objective, 'closed_loop', spy)
     _, _, fit_trials, _ = setup
     settings = FitSettings(popsize=2, maxiter=1, minimax_maxiter=1, confirm=False, workers=1)
     res = fitting.fit(fit_trials[:1], settings, mpc_config=cfg, progress=False,

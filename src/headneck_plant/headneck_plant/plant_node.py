@@ -1,9 +1,10 @@
 """Plant node: the head-neck double inverted pendulum as a ROS 2 node (wiring only).
 
 The math is in :mod:`headneck_plant.plant` (:class:`~headneck_plant.plant.PlantLoop`), the
-tick decisions (start gate, catch-up, resend, when diagnostics go out) in
-:mod:`headneck_plant.schedule`, the parameters in :mod:`headneck_plant.plant_parameters`, the
-status in :mod:`headneck_plant.plant_status`; this file wires them to QoS, topics and timers.
+tick decisions (start gate, command routing, catch-up, resend, end, limit stop) in
+:class:`headneck_plant.ticker.PlantTicker` over :mod:`headneck_plant.schedule`, the
+parameters in :mod:`headneck_plant.plant_parameters`, the status in
+:mod:`headneck_plant.plant_status`; this file wires them to QoS, topics and timers.
 Topics and stamps: docs/interfaces.md; modes, start gate, lockstep, exits: docs/nodes.md.
 """
 
@@ -31,22 +32,18 @@ from headneck_common.node import (
     stamp_to_ns, START_QOS, ThrottledWarnings, trunk_odometry_message)
 from headneck_common.resources import config_path
 from headneck_plant.codegen import CodegenError
-from headneck_plant.integrator import IntegratorSettings
 from headneck_plant.model import BodyConfigError, load_body
-from headneck_plant.plant import (
-    COMMAND, PERTURBATION, PlantLimitError, PlantLoop, PlantSettings, POLICY_INPUT,
-    reorder_joints)
+from headneck_plant.plant import COMMAND, PERTURBATION, PlantLoop, POLICY_INPUT, reorder_joints
 from headneck_plant.plant_messages import PlantOutputs
 from headneck_plant.plant_parameters import (
-    check_parameters, DEFAULT_BODY, PARAMETERS, TOPICS)
-from headneck_plant.plant_status import (
-    end_summary, NewWarnings, NodeCounters, status_message, status_values)
+    check_parameters, DEFAULT_BODY, PARAMETERS, plant_settings, TOPICS)
+from headneck_plant.plant_status import end_summary, NewWarnings, status_message, status_values
 from headneck_plant.policy import PolicyError
 from headneck_plant.policy_msg import policy_from_message
 from headneck_plant.schedule import (
-    catch_up_steps, DeferredDiagnostics, end_tick_of, grid_ceil, marker_every, ResendWatchdog,
-    start_ready, StartGate)
-from headneck_plant.stats import LatencyStats, TickStats
+    DeferredDiagnostics, end_tick_of, grid_ceil, marker_every, start_ready, StartGate)
+from headneck_plant.stats import LatencyStats
+from headneck_plant.ticker import EXIT_OK, PlantTicker
 
 NODE_NAME = 'plant_node'
 
@@ -58,12 +55,10 @@ diagnostics and state."""
 THROTTLE = 1.0
 """s: at most one warning per second per call site for rejected input."""
 
-EXIT_OK = 0
-EXIT_LIMIT = 1
-
 
 class PlantNode(Node):
-    """The plant node; see the module docstring.
+    """The plant node; see the module docstring. Implements the ticker's
+    :class:`~headneck_plant.ticker.TickSink`.
 
     Raises (when built): ValueError for a bad parameter value (named), BodyConfigError for a
     bad body file, rclpy ParameterException for a wrong type or out-of-range value.
@@ -71,9 +66,11 @@ class PlantNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        self.exit_code: Optional[int] = None
-        """None while running; 0 after end_time, 1 after a limit stop."""
-        self._declare()
+        values = declare_node_parameters(self, PARAMETERS, TOPICS)
+        check_parameters(values)
+        values['q0'] = list(values['q0'])
+        for name, value in values.items():   # parameters as attributes of the same names
+            setattr(self, name, value)
         self._warnings = ThrottledWarnings(self.get_logger(), THROTTLE)
         body_file = self.body_file or str(config_path(DEFAULT_BODY))
         body = load_body(body_file)
@@ -82,16 +79,7 @@ class PlantNode(Node):
         self.lockstep = self.mode == 'lockstep'
         dt_ns = int(round(self.dt * NS_PER_S))
         t0_ns = 0 if self.lockstep else grid_ceil(self.get_clock().now().nanoseconds, dt_ns)
-        self.gate = (StartGate(dt_ns) if not self.lockstep and self.start_gate else None)
-        settings = PlantSettings(
-            integrator=IntegratorSettings(self.dt, self.substeps), lockstep=self.lockstep,
-            require_perturbation=self.require_perturbation, max_torque=self.max_torque,
-            max_linear_accel=self.max_linear_accel, max_angular_accel=self.max_angular_accel,
-            perturbation_max_age=self.perturbation_max_age,
-            backend='casadi' if self.backend == 'casadi' else 'compiled', t0_ns=t0_ns,
-            perturbation_lookahead=self.perturbation_lookahead,
-            command_max_age=self.command_max_age, imu=self.imu,
-            policy_law=self.policy_law)
+        settings = plant_settings(values, t0_ns)
         try:
             self.loop = PlantLoop(body, settings, x0=x0)
         except CodegenError as exc:
@@ -99,13 +87,12 @@ class PlantNode(Node):
                 raise
             self.get_logger().warn(f'backend auto: compiling failed, using casadi ({exc})')
             self.loop = PlantLoop(body, replace(settings, backend='casadi'), x0=x0)
-        self.end_tick = end_tick_of(self.end_time, self.dt)
-        self.marker_every = marker_every(self.marker_rate, self.dt)
+        gate = StartGate(dt_ns) if not self.lockstep and self.start_gate else None
+        self.ticker = PlantTicker(self.loop, self, gate, end_tick_of(self.end_time, self.dt),
+                                  self.lockstep_resend_period * NS_PER_S)
 
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.stats = TickStats(self.dt)
         self.latency = LatencyStats()
-        self.counters = NodeCounters()
         pub = PUBLISHER_QOS
         self.pub_joint = self.create_publisher(JointState, self.joint_states_topic, pub)
         self.pub_odom = self.create_publisher(Odometry, self.odom_topic, pub)
@@ -115,7 +102,7 @@ class PlantNode(Node):
                           if self.lockstep else None)
         self.pub_start = self.create_publisher(Header, self.plant_start_topic, START_QOS)
         self.outputs = PlantOutputs(
-            self, self.loop, self.marker_every,
+            self, self.loop, marker_every(self.marker_rate, self.dt),
             {'status': self.tick_status_topic, 'pose': self.head_pose_topic,
              'twist': self.head_twist_topic, 'markers': self.markers_topic,
              'head_imu': self.head_imu_topic, 'trunk_imu': self.trunk_imu_topic}, self.imu)
@@ -130,11 +117,8 @@ class PlantNode(Node):
         if self.wait_for_recorder:
             self.create_subscription(Header, self.recorder_ready_topic, self._on_recorder_ready,
                                      START_QOS)
-        self.started = False
-        self.state = 'waiting' if self.lockstep or self.gate is not None else 'running'
-        self.watchdog = ResendWatchdog(self.lockstep_resend_period * NS_PER_S)
-        self._start_ns = self.steady.now().nanoseconds
         self.new_warnings = NewWarnings()
+        self.ticker.built(self.steady.now().nanoseconds)
         if self.lockstep:
             self.create_timer(WATCHDOG_PERIOD, self._on_watchdog, clock=self.steady)
         else:
@@ -145,15 +129,12 @@ class PlantNode(Node):
         self.get_logger().info(
             f'plant {self.mode}: body {body_file}, dt {self.dt} s x {self.substeps} RK4 '
             f'substeps, backend {self.loop.settings.backend}, end_time '
-            f'{self.end_time if self.end_tick is not None else "none"} s, q0 {list(self.q0)}')
+            f'{self.end_time if self.ticker.end_tick is not None else "none"} s, '
+            f'q0 {list(self.q0)}')
 
-    def _declare(self) -> None:
-        """Parameters (headneck_plant.plant_parameters) as attributes of the same names."""
-        values = declare_node_parameters(self, PARAMETERS, TOPICS)
-        check_parameters(values)
-        values['q0'] = list(values['q0'])
-        for name, value in values.items():
-            setattr(self, name, value)
+    @property
+    def exit_code(self) -> Optional[int]:   # None while running, then EXIT_OK or EXIT_LIMIT
+        return self.ticker.exit_code
 
     # -- inputs (validate, store, trigger; never compute) -----------------------------------
 
@@ -169,28 +150,10 @@ class PlantNode(Node):
             self.loop.reject(COMMAND, 'malformed')
             self._rejected(COMMAND, self.torque_cmd_topic, 'malformed', f'name/effort: {exc}')
             return
-        route = self.gate.route(stamp) if self.gate is not None else 'loop'
-        if route == 'gate':
-            # start gate: any valid command answering one of the published x_0 copies, once
-            # every endpoint of the first tick is matched (earlier answers are not counted)
-            reason = self.gate.take(stamp, tau, self._start_ready, self.loop.check_command)
-            if reason == 'not_ready':
-                self.counters.start_not_ready += 1
-            elif reason is not None:
-                self.loop.reject(COMMAND, reason)
-                self._rejected(COMMAND, self.torque_cmd_topic, reason,
-                               f'start gate: stamp {stamp} ns (waiting stamps '
-                               f'{self.gate.first_ns}..{self.gate.last_ns} ns), effort '
-                               f'{tau.tolist()}')
-            return
-        if route == 'ignore':
-            self.counters.start_answers += 1   # late answer to an x_0 copy of the gate
-            return
-        reason = self.loop.offer_command(stamp, tau)
+        reason, detail = self.ticker.offer_command(stamp, tau, self._start_ready)
         if reason is not None:
-            self._rejected(COMMAND, self.torque_cmd_topic, reason,
-                           f'stamp {stamp} ns (tick {self.loop.stamp_ns()} ns), effort '
-                           f'{tau.tolist()}')
+            self._rejected(COMMAND, self.torque_cmd_topic, reason, detail)
+        if reason is not None or detail == 'gate':
             return
         now = self.steady.now().nanoseconds
         self.latency.answered(stamp, now)
@@ -199,28 +162,24 @@ class PlantNode(Node):
             # x_{k+1} (the MPC's and the player's next input) goes out before the outputs
             # of x_k, which are built first (they describe x_k): off the serial path
             pending = self.outputs.collect()
-            self._lockstep_tick()
+            self.ticker.lockstep_tick(now)
             self.outputs.publish(pending)
             return
         self.outputs.flush()
         if diagnostics_due:
-            self._on_diagnostics()
+            self.publish_diagnostics()
 
     def _on_policy(self, msg: Float64MultiArray) -> None:
-        self.counters.policies += 1
+        self.ticker.counters.policies += 1
         try:
             policy = policy_from_message(msg)
         except PolicyError as exc:
             self.loop.reject(POLICY_INPUT, 'malformed')
             self._rejected(POLICY_INPUT, self.policy_topic, 'malformed', str(exc))
             return
-        if self.gate is not None and self.gate.closed:
-            return   # for an x_0 copy of the start gate (the loop drops it at the start too)
-        reason = self.loop.offer_policy(policy)
+        reason, detail = self.ticker.offer_policy(policy)
         if reason is not None:
-            self._rejected(POLICY_INPUT, self.policy_topic, reason,
-                           f'stamp {policy.stamp_ns} ns (tick {self.loop.stamp_ns()} ns), dt '
-                           f'{policy.dt_ns} ns')
+            self._rejected(POLICY_INPUT, self.policy_topic, reason, detail)
 
     def _on_recorder_ready(self, msg: Header) -> None:
         if not self.recorder_ready:
@@ -249,111 +208,30 @@ class PlantNode(Node):
             self._rejected(PERTURBATION, self.perturbation_topic, reason,
                            f'stamp {stamp} ns (tick {self.loop.stamp_ns()} ns), accel {list(d)}')
         elif self.lockstep:
-            self._lockstep_tick()
+            self.ticker.lockstep_tick(self.steady.now().nanoseconds)
 
-    # -- ticks ---------------------------------------------------------------------------------
-
-    def _start(self, t0_ns: int) -> None:
-        """Tick 0 is t0_ns: running, and the latched plant start tells the player."""
-        self.state = 'running'
-        self.pub_start.publish(Header(stamp=ns_to_stamp(t0_ns), frame_id=TRUNK_FRAME))
+    # -- timers (the ticker decides) -------------------------------------------------------------
 
     def _on_realtime_tick(self) -> None:
-        if self.exit_code is not None:
-            return
-        if self.gate is not None and self.gate.closed:
-            opened, stamp = self.gate.on_timer(self.get_clock().now().nanoseconds)
-            if not opened:
-                self.loop.rebase(stamp)
-                self._publish_state(inputs_only=True)
-                return
-            self.loop.start(stamp, self.gate.command[1], self.gate.command[0])
-            self._start(stamp)
-            self.get_logger().info(
-                f'start gate open: first command (stamp {self.gate.command[0]} ns) after '
-                f'{(stamp - self.gate.first_ns) / 1e9:.3f} s of x_0; tick 0 at {stamp} ns')
-        now_steady = self.steady.now().nanoseconds
-        if self.started:
-            steps = catch_up_steps(self.get_clock().now().nanoseconds, self.loop.stamp_ns(),
-                                   self.loop.settings.dt_ns, self.loop.k, self.end_tick)
-            self.stats.record(now_steady, steps)
-            for i in range(steps):
-                self.counters.late_ticks += 1 if i else 0
-                if not self._advance():
-                    return
-                if i + 1 < steps:
-                    self._publish_state()
-        else:
-            self.stats.record(now_steady)
-        if not self.started and self.gate is None:
-            # tick 0 on the first callback: the constructor's t0 predates the build and timer
-            self.loop.rebase(grid_ceil(self.get_clock().now().nanoseconds,
-                                       self.loop.settings.dt_ns))
-            self._start(self.loop.stamp_ns())
-        self.started = True
-        self._publish_state()
-        self._check_end()
-
-    def _lockstep_tick(self) -> None:
-        """Advance if u_k and d_k are held (called by the input callbacks after storing)."""
-        if self.exit_code is not None or not self.started or not self.loop.ready():
-            return
-        now = self.steady.now().nanoseconds
-        if not self._advance():
-            return
-        self.stats.record(now)
-        self.watchdog.progress(now)
-        self._publish_state()
-        self._check_end()
+        self.ticker.realtime_tick(self.get_clock().now().nanoseconds,
+                                  self.steady.now().nanoseconds)
 
     def _on_watchdog(self) -> None:
-        if self.exit_code is not None:
-            return
-        self.outputs.flush()   # no u_k yet: the outputs of x_k go out now (<= 50 ms late)
-        now = self.steady.now().nanoseconds
-        if not self.started:
-            if self._start_ready():
-                self.started = True
-                self._start(self.loop.stamp_ns())
-                self.get_logger().info('lockstep: inputs matched, publishing tick 0')
-                self.stats.record(now)
-                self.watchdog.progress(now)
-                self._publish_state()
-            return
-        if self.watchdog.due(now):
-            self.counters.resends = self.watchdog.resends
-            self.get_logger().warn(
-                f'lockstep: no u_k/d_k for tick {self.loop.k} after '
-                f'{self.lockstep_resend_period} s, publishing it again', throttle_duration_sec=5.0)
-            self._publish_state()
+        warning = self.ticker.lockstep_watchdog(self.steady.now().nanoseconds,
+                                                self._start_ready, self.lockstep_resend_period)
+        if warning is not None:
+            self.get_logger().warn(warning, throttle_duration_sec=5.0)
 
-    def _advance(self) -> bool:
-        """One step; on a limit violation stop the run (error, ERROR diagnostic, exit 1)."""
-        self.outputs.flush()
-        try:
-            self.loop.advance()
-            self.outputs.step_done()
-        except PlantLimitError as exc:
-            self.state = 'limit_stop'
-            self.get_logger().error(f'plant stopped: {exc}')
-            self._on_diagnostics()
-            self.exit_code = EXIT_LIMIT
-            return False
-        return True
+    def _on_diagnostics_timer(self) -> None:
+        """Diagnostics are due. Real time, running: published right after the next accepted
+        command (the plant then idles until its next tick), else now."""
+        if self.diag.on_timer(self.steady.now().nanoseconds,
+                              may_defer=not self.lockstep and self.ticker.state == 'running'):
+            self.publish_diagnostics()
 
-    def _check_end(self) -> None:
-        if self.end_tick is None or self.loop.k < self.end_tick:
-            return
-        self.state = 'finished'
-        self.outputs.flush()
-        wall = (self.steady.now().nanoseconds - self._start_ns) / 1e9
-        self.get_logger().info(end_summary(self.loop, self.end_time, wall, self._topics()))
-        self._on_diagnostics()
-        self.exit_code = EXIT_OK
+    # -- outputs (the ticker's TickSink) ---------------------------------------------------------
 
-    # -- outputs -------------------------------------------------------------------------------
-
-    def _publish_state(self, inputs_only: bool = False) -> None:
+    def publish_state(self, inputs_only: bool = False) -> None:
         """Publish x_k: the MPC's inputs now (joint state, odom: the critical path) and, in
         lockstep, /clock; head pose/twist and markers become pending (PlantOutputs.flush:
         sent once u_k is in, off the command round trip, else before the next step (real
@@ -371,28 +249,39 @@ class PlantNode(Node):
             self.pub_clock.publish(ClockMsg(clock=ns_to_stamp(stamp_ns)))
         self.outputs.state_published()
 
+    def publish_start(self, t0_ns: int) -> None:
+        self.pub_start.publish(Header(stamp=ns_to_stamp(t0_ns), frame_id=TRUNK_FRAME))
+
+    def flush_outputs(self) -> None:
+        self.outputs.flush()
+
+    def step_done(self) -> None:
+        self.outputs.step_done()
+
+    def info(self, text: str) -> None:
+        self.get_logger().info(text)
+
+    def error(self, text: str) -> None:
+        self.get_logger().error(text)
+
+    def finished(self, wall_s: float) -> None:
+        self.get_logger().info(end_summary(self.loop, self.end_time, wall_s, self._topics()))
+
     def _topics(self) -> Dict[str, str]:
         return {COMMAND: self.torque_cmd_topic, PERTURBATION: self.perturbation_topic,
                 POLICY_INPUT: self.policy_topic}
 
-    def _on_diagnostics_timer(self) -> None:
-        """Diagnostics are due. Real time, running: published right after the next accepted
-        command (the plant then idles until its next tick), else now."""
-        if self.diag.on_timer(self.steady.now().nanoseconds,
-                              may_defer=not self.lockstep and self.state == 'running'):
-            self._on_diagnostics()
-
-    def _on_diagnostics(self) -> None:
-        window = self.stats.summary(self.steady.now().nanoseconds)
-        new_warnings = self.new_warnings.since_last(self.loop)
+    def publish_diagnostics(self) -> None:
+        ticker = self.ticker
         values = status_values(
-            self.loop, self.mode, self.state, window, self.stats.run_summary(),
-            self.latency.summary(), self.counters, self.recorder_ready, self._topics(),
+            self.loop, self.mode, ticker.state,
+            ticker.stats.summary(self.steady.now().nanoseconds), ticker.stats.run_summary(),
+            self.latency.summary(), ticker.counters, self.recorder_ready, self._topics(),
             self.outputs.imu_cost if self.imu else None)
         status = diagnostic_status(
             f'{NODE_NAME}: plant', NODE_NAME,
-            level_for(int(self.loop.failure is not None), new_warnings),
-            status_message(self.loop, self.state, self.lockstep, self.end_time), values)
+            level_for(int(self.loop.failure is not None), self.new_warnings.since_last(self.loop)),
+            status_message(self.loop, ticker.state, self.lockstep, self.end_time), values)
         self.pub_diag.publish(diagnostic_array(ns_to_stamp(self.loop.stamp_ns()), [status]))
 
     def flush(self, timeout: float = FLUSH_TIMEOUT) -> None:

@@ -13,6 +13,8 @@ from headneck_common.conventions import (
     PERTURBATION_TOPIC, PLANT_START_TOPIC, RECORDER_READY_TOPIC, TICK_DT, TICK_STATUS_TOPIC,
     TORQUE_CMD_TOPIC, TRUNK_IMU_TOPIC)
 from headneck_common.node import ParameterSpec
+from headneck_plant.integrator import IntegratorSettings
+from headneck_plant.plant import PlantSettings
 from headneck_plant.policy import POLICY_LAWS, RECEDING
 
 MODES = ('realtime', 'lockstep')
@@ -157,3 +159,21 @@ def check_parameters(values: Mapping[str, Any]) -> None:
     dt_ns = values['dt'] * NS_PER_S
     if abs(dt_ns - round(dt_ns)) > 1e-3:
         raise ValueError(f'parameter dt: {values["dt"]} s is not a whole number of ns')
+
+
+def plant_settings(values: Mapping[str, Any], t0_ns: int) -> PlantSettings:
+    """The loop's settings from the (checked) parameter values; tick 0 stamped ``t0_ns``.
+
+    backend ``auto`` asks for the compiled step (the node falls back to casadi if compiling
+    fails)."""
+    return PlantSettings(
+        integrator=IntegratorSettings(values['dt'], values['substeps']),
+        lockstep=values['mode'] == 'lockstep',
+        require_perturbation=values['require_perturbation'], max_torque=values['max_torque'],
+        max_linear_accel=values['max_linear_accel'],
+        max_angular_accel=values['max_angular_accel'],
+        perturbation_max_age=values['perturbation_max_age'],
+        backend='casadi' if values['backend'] == 'casadi' else 'compiled', t0_ns=t0_ns,
+        perturbation_lookahead=values['perturbation_lookahead'],
+        command_max_age=values['command_max_age'], imu=values['imu'],
+        policy_law=values['policy_law'])
