@@ -49,7 +49,8 @@ import yaml
 import benchlib
 from headneck_analysis.experiment import Trial
 from headneck_analysis.fitting import fit, load_fit_settings, scale_invariant
-from headneck_analysis.linearized import closed_loop, LinearModel, MpcWeights
+from headneck_analysis.linearized import LinearModel, MpcWeights
+from headneck_analysis.linear_loop import closed_loop
 from headneck_analysis.metrics import compare
 from headneck_analysis.mpc_adapter import default_settings
 from headneck_analysis.simulator import make_controller, simulate

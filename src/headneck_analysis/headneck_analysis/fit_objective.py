@@ -16,7 +16,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from headneck_analysis.experiment import Trial
-from headneck_analysis.linearized import closed_loop, LinearModel, MpcWeights, PAPER_WEIGHTS
+from headneck_analysis.linearized import LinearModel, MpcWeights, PAPER_WEIGHTS
+from headneck_analysis.linear_loop import closed_loop
 from headneck_analysis.metrics import (
     frf, FRF_OBJECTIVES, frf_objectives, normalised_rmse, steady_window)
 from headneck_common.conventions import HEAD_SIGNALS

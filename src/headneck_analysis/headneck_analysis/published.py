@@ -284,7 +284,8 @@ def model_frf(freqs: Sequence[float], mpc_config: Optional[Path] = None,
     Raises:
         PublishedFrfError: the closed loop is unstable (no FRF).
     """
-    from headneck_analysis.linearized import closed_loop, LinearModel
+    from headneck_analysis.linearized import LinearModel
+    from headneck_analysis.linear_loop import closed_loop
     from headneck_analysis.mpc_adapter import default_settings, weights_from_settings
     from headneck_common.conventions import HEAD_SIGNALS
     from headneck_plant.dynamics import Dynamics

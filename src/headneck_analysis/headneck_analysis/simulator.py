@@ -26,7 +26,8 @@ from typing import Any, Dict, List, Optional, Protocol, Sequence, Union
 import numpy as np
 
 from headneck_analysis.experiment import read_csv, Trial, write_csv
-from headneck_analysis.linearized import LinearMpcController, LinearMpcSpec, MpcWeights
+from headneck_analysis.linearized import LinearMpcSpec, MpcWeights
+from headneck_analysis.linear_loop import LinearMpcController
 from headneck_analysis.progress import Progress
 from headneck_common.conventions import N_STATE
 from headneck_common.user_input import run_cli

@@ -18,8 +18,8 @@ from headneck_plant.model import default_body_path, load_body
 from headneck_analysis.fitting import (
     confirm_nonlinear, DEFAULT_PARAMETERS, fit, FitConfigError, FitSettings, FIXED_WEIGHT,
     identifiability_from_curvature, load_fit_settings, scale_invariant)
-from headneck_analysis.linearized import (
-    closed_loop, LinearModel, LinearMpcController, LinearMpcSpec, MpcWeights, PAPER_WEIGHTS)
+from headneck_analysis.linearized import LinearModel, LinearMpcSpec, MpcWeights, PAPER_WEIGHTS
+from headneck_analysis.linear_loop import closed_loop, LinearMpcController
 from headneck_analysis.mpc_adapter import load_weights_yaml, write_weights_yaml
 from headneck_analysis.simulator import simulate
 from headneck_analysis.synthetic import Multisine, PAPER_BANDS, synthetic_trial

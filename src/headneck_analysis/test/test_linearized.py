@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from headneck_analysis.linearized import (
-    closed_loop, default_weights, LinearModel, LinearMpcController, lq_gain, MpcWeights)
+from headneck_analysis.linearized import default_weights, LinearModel, lq_gain, MpcWeights
+from headneck_analysis.linear_loop import closed_loop, LinearMpcController
 from headneck_analysis.simulator import simulate
 from headneck_analysis.synthetic import Multisine
 from headneck_common.conventions import HEAD_SIGNALS

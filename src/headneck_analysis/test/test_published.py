@@ -157,7 +157,7 @@ def test_trial_report_overlays_the_readings(tmp_path):
     from headneck_plant.dynamics import Dynamics
     from headneck_plant.model import default_body_path, load_body
     from headneck_analysis.experiment import write_csv
-    from headneck_analysis.linearized import LinearMpcController
+    from headneck_analysis.linear_loop import LinearMpcController
     from headneck_analysis.simulator import simulate
     from headneck_analysis.synthetic import add_noise, Multisine
     dyn = Dynamics(load_body(default_body_path()))

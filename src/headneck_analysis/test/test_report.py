@@ -3,7 +3,7 @@
 import pytest
 
 from headneck_analysis.experiment import write_csv
-from headneck_analysis.linearized import LinearMpcController
+from headneck_analysis.linear_loop import LinearMpcController
 from headneck_analysis.report import main
 from headneck_analysis.simulator import simulate
 from headneck_analysis.synthetic import add_noise, Multisine

@@ -6,7 +6,7 @@ import pytest
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
 from headneck_plant.model import default_body_path, load_body
-from headneck_analysis.linearized import LinearMpcController
+from headneck_analysis.linear_loop import LinearMpcController
 from headneck_analysis.simulator import main, simulate
 from headneck_analysis.synthetic import Multisine
 
