@@ -26,7 +26,7 @@ from headneck_common.conventions import N_JOINT_STATE, N_STATE, NS_PER_S, TICK_D
 from headneck_mpc.simulate import run_closed_loop
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.model import default_body_path, load_body
-from headneck_plant.plant import PlantSettings
+from headneck_plant.loop_settings import PlantSettings
 from headneck_plant.policy import make_policy, POLICY_LAWS, PolicyFollower
 
 DT_NS = int(round(TICK_DT * NS_PER_S))

@@ -22,7 +22,7 @@ from headneck_common.resources import config_path
 from headneck_common.testing import ros_test_env
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.model import default_body_path, load_body
-from headneck_plant.plant import reorder_joints
+from headneck_plant.loop_settings import reorder_joints
 from headneck_mpc.ocp import load_mpc_settings, prediction_dynamics
 from headneck_mpc.solver import RtiController
 from perturbation_player.signals import load_profile

@@ -13,7 +13,8 @@ import yaml
 
 from headneck_common.resources import config_path
 from headneck_plant.model import default_body_path, load_body, scale_body
-from headneck_plant.plant import PlantLoop, PlantSettings
+from headneck_plant.loop_settings import PlantSettings
+from headneck_plant.plant import PlantLoop
 from perturbation_player.signals import load_profile
 from headneck_mpc.ocp import load_mpc_settings, prediction_dynamics
 from headneck_mpc.simulate import run_closed_loop

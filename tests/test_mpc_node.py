@@ -22,7 +22,8 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from headneck_common.conventions import N_STATE
-from headneck_common.node import DATA_QOS, DIAGNOSTICS_QOS, ns_to_stamp, stamp_to_ns
+from headneck_common.messages import ns_to_stamp, stamp_to_ns
+from headneck_common.node import DATA_QOS, DIAGNOSTICS_QOS
 from headneck_common.resources import config_path
 from headneck_common.testing import ros_args, ros_test_env, start_node, stop_process
 from headneck_plant.integrator import IntegratorSettings

@@ -16,7 +16,7 @@ import pytest
 import rclpy
 
 from headneck_common.conventions import JOINT_NAMES, N_STATE
-from headneck_common.node import (
+from headneck_common.messages import (
     joint_state_message, ns_to_stamp, stamp_to_ns, trunk_odometry_message)
 from headneck_common.testing import ros_test_env
 from headneck_mpc.mpc_node import MpcNode

@@ -21,7 +21,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from headneck_common.conventions import TICK_STATUS_TOPIC
-from headneck_common.node import DATA_QOS, DIAGNOSTICS_QOS, stamp_to_ns
+from headneck_common.messages import stamp_to_ns
+from headneck_common.node import DATA_QOS, DIAGNOSTICS_QOS
 from headneck_common.testing import ros_args, ros_test_env, start_node, stop_process
 from headneck_plant.policy import HELD, POLICY
 

@@ -33,6 +33,10 @@ The multisine period and lines (needed for the FRF and coherence) come from ``--
 else from the installed perturbation profile whose samples match the recorded perturbation
 (:func:`match_profile`); the compared window is that profile's analysis window (whole
 periods after its fade-in), shifted to where the profile starts in the bag.
+
+Longer than ~400 lines because it is one thing: the report a user reads, from its inputs (CSV
+pair, bag, published readings) to its figures and report.md; the computations it shows live
+elsewhere (metrics, published, sickness, simulator).
 """
 
 import argparse

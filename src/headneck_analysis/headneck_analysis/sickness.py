@@ -57,6 +57,10 @@ frequency (w1, w2, w4, w6): our choice; the ISO 8041 reference code prewarps the
 (MATLAB ``butter``) but not the other two sections. At 100 Hz ours is within 0.2 % of the
 analogue |Wf| up to 1 Hz; above, the frequency warping of the roll-off grows (2 % at 4 Hz,
 where |Wf| < 1e-4, i.e. 1e-6 of the peak).
+
+Longer than ~400 lines because it holds the two published models whole (SVC IN1 with its
+parameters and integration scheme, ISO 2631-1 weighting and MSDV), each a transcription that is
+easier to check against its source in one place.
 """
 
 from dataclasses import astuple, dataclass, fields

@@ -16,6 +16,10 @@ hands it to the OS, so after a SIGKILL the file is readable up to the last flush
 Message definitions and type hashes come from the installed interface packages
 (``share/<pkg>/msg/<Type>.msg`` and ``.json``) found through the ament index; message classes
 (only needed by callers that deserialize) through importlib.
+
+Longer than ~400 lines because it is one thing: the rosbag2 MCAP format as written (message
+definitions and type hashes, the writer, metadata.yaml, repair of a killed recording); the
+reader is :mod:`headneck_common.bag_reader`.
 """
 
 from dataclasses import dataclass, field

@@ -28,6 +28,10 @@ Pieces:
   slow or vanished client changes nothing for the sender.
 
 Units: times are integer ns; positions m; orientations unit quaternions (x, y, z, w).
+
+Longer than ~400 lines because it is one protocol end to end (channels, CDR reading and writing
+of the few types it re-encodes, /tf, drop queues, the server); each part is small and only used
+here.
 """
 
 from collections import deque

@@ -139,7 +139,7 @@ def fifo_refusal(capable: Optional[bool] = None, rtprio: Optional[int] = None) -
     """Why SCHED_FIFO is refused to this process: CAP_SYS_NICE and RLIMIT_RTPRIO (by default
     this process's own)."""
     import resource
-    from headneck_common.node import has_capability
+    from headneck_common.realtime import has_capability
     if capable is None:
         capable = has_capability(CAP_SYS_NICE)
     if rtprio is None:

@@ -33,6 +33,10 @@ Layout (``config/stack.yaml``; every key optional except ``nodes``)::
 The recorder node is implicit (``headneck_bag.recorder_node``) when ``record.enabled``; the
 live view (``headneck_monitor.live_view``) when the launcher is given ``--live``.
 Errors (:class:`StackError`) name the file and the field path (``stack.nodes.plant.module``).
+
+Longer than ~400 lines because it is one thing: the stack file's schema (typed dataclasses) and
+its validation with the field named; the launcher that runs it is in
+:mod:`headneck_bringup.plan` and :mod:`headneck_bringup.trial`.
 """
 
 from dataclasses import dataclass, field
@@ -81,7 +85,7 @@ class Scheduling:
         thread_fifo: thread-name pattern -> priority as ``fifo`` (wins over ``fifo`` for the
             threads it matches), from the mapping form of ``threads``.
         mlockall: the node locks its memory (``mlockall(MCL_CURRENT | MCL_FUTURE)`` before
-            spinning, :func:`headneck_common.node.realtime_setup`; the launcher sets
+            spinning, :func:`headneck_common.realtime.realtime_setup`; the launcher sets
             the environment switch). Only with ``realtime_scheduling`` on.
     """
 

@@ -97,7 +97,7 @@ class Trial:
     def node_env(self, key: str, env: Mapping[str, str]) -> Dict[str, str]:
         """The environment of node ``key``: ``env`` plus the memory-lock switch when the
         stack's real-time scheduling is on and the node's ``scheduling.mlockall`` is set."""
-        from headneck_common.node import MLOCKALL_ENV
+        from headneck_common.realtime import MLOCKALL_ENV
         out = dict(env)
         out.pop(MLOCKALL_ENV, None)
         if self.plan.stack.realtime_scheduling and self.plan.stack.nodes[key].scheduling.mlockall:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from headneck_common.conventions import JOINT_NAMES
-from headneck_common.node import joint_state_arrays, joint_state_message
+from headneck_common.messages import joint_state_arrays, joint_state_message
 
 pytestmark = pytest.mark.unit
 

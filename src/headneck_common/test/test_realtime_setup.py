@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from headneck_common.node import (
+from headneck_common.realtime import (
     CAP_IPC_LOCK, has_capability, memory_lock_refusal, MLOCKALL_ENV, realtime_setup)
 
 STATUS = 'Name:\tpython\nCapPrm:\t0000000000000000\nCapEff:\t{eff}\nCapBnd:\t000001ffffffffff\n'

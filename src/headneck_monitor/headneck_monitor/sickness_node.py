@@ -12,7 +12,7 @@ three numpy covariance arrays, cost ~150 us a message here, 9 % of a CPU for the
 second); their callbacks only append the bytes to a bounded buffer per IMU (``buffer_size``
 samples; when full the oldest is dropped and counted: the model then holds the sample before
 the gap); a steady-clock timer at ``publish_rate`` decodes them
-(:func:`headneck_common.node.imu_from_cdr`, ~3 us), steps both models over every
+(:func:`headneck_common.messages.imu_from_cdr`, ~3 us), steps both models over every
 buffered sample and publishes ``/headneck/sickness`` (diagnostic_msgs/DiagnosticArray,
 layout in docs/interfaces.md "Sickness": header.stamp = the model time reached by both, one
 status per IMU, ``sickness: head`` and ``sickness: trunk``, with ``msi_percent``,
@@ -42,9 +42,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from headneck_common.conventions import HEAD_IMU_TOPIC, SICKNESS_TOPIC, TRUNK_IMU_TOPIC
+from headneck_common.messages import (
+    diagnostic_array, diagnostic_status, imu_from_cdr, level_for, MessageError, ns_to_stamp)
 from headneck_common.node import (
-    declare_executor, declare_topic, diagnostic_array, diagnostic_status, DIAGNOSTICS_QOS,
-    imu_from_cdr, level_for, MessageError, ns_to_stamp, parameter_descriptor, parameter_source,
+    declare_executor, declare_topic, DIAGNOSTICS_QOS, parameter_descriptor, parameter_source,
     ros_init, SAMPLES_QOS, spin)
 from headneck_analysis.sickness import SvcScheme
 from headneck_analysis.sickness_online import OnlineSettings, OnlineSickness

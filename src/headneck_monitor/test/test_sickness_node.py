@@ -1,4 +1,4 @@
-"""The sickness node's sample decoding: :func:`headneck_common.node.imu_from_cdr` against
+"""The sickness node's sample decoding: :func:`headneck_common.messages.imu_from_cdr` against
 rclpy's own (de)serialization of sensor_msgs/Imu (no ROS graph needed)."""
 
 import numpy as np
@@ -6,7 +6,7 @@ import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 
-from headneck_common.node import fill_imu_message, imu_from_cdr, MessageError
+from headneck_common.messages import fill_imu_message, imu_from_cdr, MessageError
 
 pytestmark = pytest.mark.unit
 

@@ -8,7 +8,7 @@ import numpy as np
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from headneck_common.conventions import JOINT_NAMES, N_Q, NS_PER_S, TRUNK_FRAME, WORLD_FRAME
-from headneck_common.node import finite_vector, MessageError, ns_to_stamp
+from headneck_common.messages import finite_vector, MessageError, ns_to_stamp
 
 
 def perturbation_from_message(msg: AccelStamped, max_linear: float, max_angular: float

@@ -25,10 +25,12 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from headneck_common.conventions import DIAGNOSTICS_TOPIC, NS_PER_S
+from headneck_common.messages import (
+    diagnostic_array, diagnostic_status, joint_state_arrays, joint_state_message, level_for,
+    MessageError, stamp_to_ns, trunk_state_from_odometry)
 from headneck_common.node import (
-    DATA_QOS, declare_node_parameters, diagnostic_array, diagnostic_status, DIAGNOSTICS_QOS,
-    joint_state_arrays, joint_state_message, level_for, MessageError, POLICY_QOS,
-    PUBLISHER_QOS, run_node, stamp_to_ns, ThrottledWarnings, trunk_state_from_odometry)
+    DATA_QOS, declare_node_parameters, DIAGNOSTICS_QOS, POLICY_QOS, PUBLISHER_QOS, run_node,
+    ThrottledWarnings)
 from headneck_common.resources import config_path
 from headneck_plant.codegen import CodegenError
 from headneck_plant.model import BodyConfigError

@@ -40,6 +40,10 @@ bounds on every u_k.
 
 The ACADO state vector of the paper has 16 entries (6 angles, a cart displacement and their
 rates, plus cart axes); ours has the 12 joint states: the cart/trunk states are inputs here.
+
+Longer than ~400 lines because it is one thing: the paper's OCP (settings file, prediction
+model and its sensitivities, LSQ residuals, bounds, layout), which both controllers and the
+tests build from.
 """
 
 from dataclasses import dataclass, field, fields

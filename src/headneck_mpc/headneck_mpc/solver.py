@@ -30,6 +30,10 @@ The generated C and the OCP functions are in :mod:`headneck_mpc.qp_codegen`, the
 and the policy in :mod:`headneck_mpc.controller_stats`, the converged controller in
 :mod:`headneck_mpc.converged`; this module is the RTI controller (longer than 400 lines as one
 thing: both phases share its trajectory, buffers and fallback state).
+
+Longer than ~400 lines because it is one class, :class:`RtiController`, whose preparation and
+feedback phases share the solver's buffers and warm start; the OCP it solves is in
+:mod:`headneck_mpc.ocp`, the QP code generation in :mod:`headneck_mpc.qp_codegen`.
 """
 
 from collections import deque

@@ -3,6 +3,10 @@
 ROS-free. All quantities SI (kg, m, kg m^2, rad). Frames and joint order: see
 :mod:`headneck_common.conventions`. Sources of the default numbers are given in
 ``config/body_50th_male.yaml``.
+
+Longer than ~400 lines because it is one thing: the body file's schema (one dataclass per YAML
+section, with units), its validation with the field named, and the scaling of a body to a
+subject; splitting the schema from its validator would write each field twice.
 """
 
 from dataclasses import dataclass, field, replace

@@ -16,7 +16,8 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from headneck_common.conventions import HEAD_FRAME, TRUNK_FRAME
-from headneck_common.node import fill_imu_message, ns_to_stamp, PUBLISHER_QOS
+from headneck_common.messages import fill_imu_message, ns_to_stamp
+from headneck_common.node import PUBLISHER_QOS
 from headneck_plant.markers import MarkerShape
 from headneck_plant.plant import HeadSignals, PlantLoop
 from headneck_plant.stats import Histogram

@@ -26,14 +26,17 @@ from std_msgs.msg import Float64MultiArray, Header
 
 from headneck_common.conventions import (
     CLOCK_TOPIC, DIAGNOSTICS_TOPIC, N_Q, N_STATE, NS_PER_S, TRUNK_FRAME, WORLD_FRAME)
+from headneck_common.messages import (
+    diagnostic_array, diagnostic_status, joint_state_message, level_for, ns_to_stamp, stamp_to_ns,
+    trunk_odometry_message)
 from headneck_common.node import (
-    DATA_QOS, declare_node_parameters, diagnostic_array, diagnostic_status, DIAGNOSTICS_QOS,
-    joint_state_message, level_for, ns_to_stamp, POLICY_QOS, PUBLISHER_QOS, run_node,
-    stamp_to_ns, START_QOS, ThrottledWarnings, trunk_odometry_message)
+    DATA_QOS, declare_node_parameters, DIAGNOSTICS_QOS, POLICY_QOS, PUBLISHER_QOS, run_node,
+    START_QOS, ThrottledWarnings)
 from headneck_common.resources import config_path
 from headneck_plant.codegen import CodegenError
 from headneck_plant.model import BodyConfigError, load_body
-from headneck_plant.plant import COMMAND, PERTURBATION, PlantLoop, POLICY_INPUT, reorder_joints
+from headneck_plant.loop_settings import COMMAND, PERTURBATION, POLICY_INPUT, reorder_joints
+from headneck_plant.plant import PlantLoop
 from headneck_plant.plant_messages import PlantOutputs
 from headneck_plant.plant_parameters import (
     check_parameters, DEFAULT_BODY, PARAMETERS, plant_settings, TOPICS)

@@ -14,7 +14,7 @@ from headneck_common.conventions import (
     TORQUE_CMD_TOPIC, TRUNK_IMU_TOPIC)
 from headneck_common.node import ParameterSpec
 from headneck_plant.integrator import IntegratorSettings
-from headneck_plant.plant import PlantSettings
+from headneck_plant.loop_settings import PlantSettings
 from headneck_plant.policy import POLICY_LAWS, RECEDING
 
 MODES = ('realtime', 'lockstep')

@@ -1,14 +1,15 @@
 """The plant node's status (ROS-free): the values and message of its diagnostics.
 
 Times in the values are ms (``*_ms``), rates Hz, counts plain integers; the node packs them
-into diagnostic_msgs (:func:`headneck_common.node.diagnostic_status`).
+into diagnostic_msgs (:func:`headneck_common.messages.diagnostic_status`).
 """
 
 from dataclasses import dataclass
 from typing import Dict, Mapping, Optional
 
 from headneck_common.conventions import N_Q
-from headneck_plant.plant import INPUT_KINDS, PlantLoop, REJECT_REASONS
+from headneck_plant.loop_settings import INPUT_KINDS, REJECT_REASONS
+from headneck_plant.plant import PlantLoop
 from headneck_plant.stats import Histogram
 
 

@@ -13,7 +13,8 @@ from typing import Callable, Optional, Protocol, Tuple
 
 import numpy as np
 
-from headneck_plant.plant import COMMAND, PlantLimitError, PlantLoop
+from headneck_plant.loop_settings import COMMAND, PlantLimitError
+from headneck_plant.plant import PlantLoop
 from headneck_plant.plant_status import NodeCounters
 from headneck_plant.policy import Policy
 from headneck_plant.schedule import catch_up_steps, grid_ceil, ResendWatchdog, StartGate

@@ -11,9 +11,10 @@ from headneck_plant.imu import IMU_OUTPUTS, VirtualImu
 from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
 from headneck_plant.model import Limits
 from headneck_plant.markers import quaternion_to_matrix
-from headneck_plant.plant import (
-    COMMAND, INPUT_KINDS, PERTURBATION, PlantLimitError, PlantLoop, PlantSettings,
-    REJECT_REASONS, reorder_joints)
+from headneck_plant.loop_settings import (
+    COMMAND, INPUT_KINDS, PERTURBATION, PlantLimitError, PlantSettings, REJECT_REASONS,
+    reorder_joints)
+from headneck_plant.plant import PlantLoop
 from headneck_plant.stats import Histogram, LatencyStats, TickStats
 
 pytestmark = pytest.mark.unit

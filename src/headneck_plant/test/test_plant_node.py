@@ -25,8 +25,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
 from headneck_common.conventions import JOINT_NAMES, N_STATE
-from headneck_common.node import (
-    DATA_QOS, DIAGNOSTICS_QOS, joint_state_message, ns_to_stamp, stamp_to_ns)
+from headneck_common.messages import joint_state_message, ns_to_stamp, stamp_to_ns
+from headneck_common.node import DATA_QOS, DIAGNOSTICS_QOS
 from headneck_common.resources import config_path
 from headneck_common.testing import ros_args, ros_test_env, start_node, stop_process
 from headneck_plant.dynamics import Dynamics

@@ -7,7 +7,7 @@ from typing import List, Optional, Tuple
 import numpy as np
 import pytest
 
-from headneck_plant.plant import PlantLimitError
+from headneck_plant.loop_settings import PlantLimitError
 from headneck_plant.schedule import CATCH_UP_MAX, StartGate
 from headneck_plant.ticker import EXIT_LIMIT, EXIT_OK, PlantTicker
 

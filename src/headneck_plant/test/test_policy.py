@@ -9,7 +9,8 @@ import pytest
 
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
-from headneck_plant.plant import PlantLoop, PlantSettings, POLICY_INPUT
+from headneck_plant.loop_settings import PlantSettings, POLICY_INPUT
+from headneck_plant.plant import PlantLoop
 from headneck_plant.policy import (
     decode_policy, encode_policy, FIELDS, FRESH, HEADER_SIZE, HELD, make_policy, POLICY,
     PLAN, Policy, PolicyError, PolicyFollower, RECEDING)

@@ -43,10 +43,11 @@ from std_msgs.msg import Header
 
 from headneck_common.conventions import (
     CLOCK_TOPIC, DIAGNOSTICS_TOPIC, NS_PER_S, PERTURBATION_TOPIC)
+from headneck_common.messages import (
+    diagnostic_array, diagnostic_status, level_for, ns_to_stamp, stamp_to_ns)
 from headneck_common.node import (
-    CLOCK_QOS, declare_node_parameters, diagnostic_array, diagnostic_status,
-    DIAGNOSTICS_QOS, level_for, make_executor, ns_to_stamp, PUBLISHER_QOS, ros_init,
-    stamp_to_ns, START_QOS)
+    CLOCK_QOS, declare_node_parameters, DIAGNOSTICS_QOS, make_executor, PUBLISHER_QOS, ros_init,
+    START_QOS)
 from perturbation_player.player_parameters import check_parameters, PARAMETERS
 from perturbation_player.profiles import ProfileError
 from perturbation_player.signals import load_source
@@ -252,7 +253,7 @@ def main(args: Optional[List[str]] = None) -> int:
             # one executor for the whole run (rclpy.spin_once(node) would add and remove the
             # node on the global executor at every call: per-tick overhead)
             # start-up objects out of the cyclic GC: no full collection scans them in a tick
-            # (headneck_common.node.prepare_for_ticks has the measurement)
+            # (headneck_common.realtime.prepare_for_ticks has the measurement)
             gc.freeze()
             executor = make_executor(node.executor_kind)
             executor.add_node(node)
