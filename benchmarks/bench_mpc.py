@@ -2,8 +2,9 @@
 
 One closed loop of ``--seconds`` (default 10 s = 2000 ticks) on a perturbation profile
 (default ``ap_0p3_4p0``, the paper's 0.3-4 Hz AP multisine, from ``--start`` s on, i.e. after
-its fade-in), paper weights (config/mpc.yaml), plant (``PlantIntegrator``, compiled) and MPC
-in one process, tick order as the stack: make_step (feedback) -> prepare -> plant step.
+its fade-in), the default weights (config/mpc.yaml; ``--config config/mpc_paper.yaml``: the
+paper's), plant (``PlantIntegrator``, compiled) and MPC in one process, tick order as the
+stack: make_step (feedback) -> prepare -> plant step.
 
 Measured:
 

@@ -1,30 +1,38 @@
 # Head-neck NMPC settings (headneck_mpc.ocp.MpcSettings; load with load_mpc_settings).
 # Vectors of 6 are in JOINT_NAMES order:
 #   [lower_pitch, lower_roll, lower_yaw, upper_pitch, upper_roll, upper_yaw]
-# Units SI (rad, rad/s, N m, s). Sources: the paper (Messiou, Papaioannou & Happee; section 2.2
-# and the fitted weights of section 3), see docs/references.md "The reference paper"; "ours" =
-# our choice (docs/references.md "Our choices").
+# Units SI (rad, rad/s, N m, s). Sources: the paper (Messiou, Papaioannou & Happee; section 2.2;
+# its fitted weights of section 3 are config/mpc_paper.yaml), see docs/references.md "The
+# reference paper"; "ours" = our choice (docs/references.md "Our choices").
 # Infinite bounds are written .inf / -.inf.
 mpc:
   body_file: body_50th_male.yaml   # the MPC's own body model (may differ from the plant's)
   dt: 0.005                        # s, paper control step
   horizon: 25                      # intervals, paper: 25 samples = 0.125 s
   substeps: 1                      # RK4 steps per interval (ours: fastest mode 13.5 1/s)
-  # Stage LSQ weights (paper fit for the pitch DoF; roll/yaw ours = pitch of the same joint)
-  w_q: [7.4e+3, 7.4e+3, 7.4e+3, 9.5e+4, 9.5e+4, 9.5e+4]       # 1/rad^2
-  w_qd: [1.0e+4, 1.0e+4, 1.0e+4, 4.6e+3, 4.6e+3, 4.6e+3]      # s^2/rad^2
-  w_tau: [3.0e+2, 3.0e+2, 3.0e+2, 9.8e+1, 9.8e+1, 9.8e+1]     # 1/(N m)^2
+  # Stage LSQ weights. Default (issue 14): fitted with this project's fitting to the published
+  # FRF readings config/published_frf/happee2017_b8ec_*.csv (Happee et al. 2017 J Biomech 58,
+  # Fig. 5, 0.3-8 Hz eyes closed, a third-party digitisation; see docs/references.md and the
+  # README "The paper's model and the magnitude humans show"): linearized least squares of log
+  # gain and phase of head pitch and X_RH, default body, five stage and four terminal weights
+  # free, q_upper_pitch held at the paper's 9.5e4 (a common scale leaves the MPC unchanged);
+  # roll/yaw = pitch of the same joint (ours). Three weights ended at the search bounds: not
+  # identified values. With the paper's own
+  # weights (config/mpc_paper.yaml) the head responds 50-120x less than people do.
+  w_q: [3.641e+5, 3.641e+5, 3.641e+5, 9.5e+4, 9.5e+4, 9.5e+4]     # 1/rad^2
+  w_qd: [922.4, 922.4, 922.4, 0.46, 0.46, 0.46]                   # s^2/rad^2
+  w_tau: [946.5, 946.5, 946.5, 12.63, 12.63, 12.63]               # 1/(N m)^2
   w_head_pitch_world: 0.0          # 1/rad^2, optional head-in-space output, off (ours)
   # LSQ torque reference (ours): gravity = the static torque holding q = 0 against gravity in
   # the current trunk orientation (trunk not accelerating), computed in the preparation. The
   # head CoM is anterior of both joints (Mortensen 2014: 16.4 mm), so upright needs ~-0.62 N m
   # of pitch torque; with the paper's literal r = 0 (zero) the head sags slowly (poles near
-  # -0.1 1/s, 0.02-0.03 rad in a 0.5 m/s^2 trial vs ~1e-3 rad of response). The paper's
+  # -0.1 1/s, 0.02-0.03 rad in a 0.5 m/s^2 trial, against ~3e-3 rad of response with the paper's weights). The paper's
   # Fig. 1 geometry is unpublished, so its r = 0 may have meant a CoM above the joints.
   torque_reference: gravity
-  # Terminal LSQ weights (ours: equal to the stage state weights)
-  wn_q: [7.4e+3, 7.4e+3, 7.4e+3, 9.5e+4, 9.5e+4, 9.5e+4]
-  wn_qd: [1.0e+4, 1.0e+4, 1.0e+4, 4.6e+3, 4.6e+3, 4.6e+3]
+  # Terminal LSQ weights (the paper publishes none; fitted with the stage weights above)
+  wn_q: [7.0, 7.0, 7.0, 9.712, 9.712, 9.712]
+  wn_qd: [1.329, 1.329, 1.329, 0.46, 0.46, 0.46]
   wn_head_pitch_world: 0.0
   # State bounds on x_1..x_N (paper bounds the pitch angles and rates by the experimental
   # ranges, not published; ours: +-0.5 rad, +-5 rad/s, far beyond the responses, inside the
@@ -35,6 +43,13 @@ mpc:
   qd_max: [5.0, .inf, .inf, 5.0, .inf, .inf]
   tau_min: [-20.0, -20.0, -20.0, -20.0, -20.0, -20.0]   # N m, paper
   tau_max: [20.0, 20.0, 20.0, 20.0, 20.0, 20.0]         # N m, paper
+  # The paper's Eq. 1 (optional): pitch_bounds: data bounds the pitch angle and rate of both
+  # joints by the experiment's min and max head pitch rel. trunk (rad) and pitch rate (rad/s),
+  # data_pitch and data_pitch_rate, as `fit --bounds-from-data` writes them (its output YAML
+  # carries all three keys); config (default) uses q_min/q_max, qd_min/qd_max above.
+  pitch_bounds: config
+  data_pitch: [-.inf, .inf]
+  data_pitch_rate: [-.inf, .inf]
   # Solver (ours)
   qp_backend: riccati              # riccati: bound-free QP solved in the preparation, HPIPM only
                                    #   when a bound would bind; hpipm: always the full QP

@@ -15,10 +15,8 @@ sweep:
     - ap_0p3_8p0
   amplitude_scales: [0.5, 1.0]   # ours: the profiles' 0.5 m/s^2 RMS and half of it
   weight_sets:                   # label: null (mpc.yaml's) | weights YAML | mpc weight fields
-    paper: null
-    soft_neck:                   # ours: upper-neck angle weights / 4, the rest the paper's
-      w_q: [7.4e+3, 7.4e+3, 7.4e+3, 2.375e+4, 2.375e+4, 2.375e+4]
-      wn_q: [7.4e+3, 7.4e+3, 7.4e+3, 2.375e+4, 2.375e+4, 2.375e+4]
+    fitted: null                 # mpc.yaml's: fitted to the published FRFs (the default)
+    paper: {}                    # the paper's weights (weight fields left out keep the paper's)
   duration: 42.0                 # s, ours: fade (2 s) + two 20 s periods of each multisine
   seed: 0                        # case seeds (used with random_phases)
   random_phases: false           # true: multisine phases drawn from each case's seed

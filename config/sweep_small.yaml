@@ -8,5 +8,5 @@ sweep:
     p95_male: body_p95_male.yaml
   profiles: [ap_0p3_1p2, ap_0p3_2p0, ap_0p3_4p0, ap_0p3_8p0]
   amplitude_scales: [1.0]
-  weight_sets: {paper: null}
+  weight_sets: {fitted: null}
   duration: 12.0               # s, ours: short enough for a few minutes on 2 cores

@@ -33,6 +33,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--checkpoint', type=Path, help='JSON checkpoint (resumed if present)')
     p.add_argument('--workers', type=int, help='processes (overrides the config)')
     p.add_argument('--no-confirm', action='store_true', help='skip nonlinear confirmation')
+    p.add_argument('--bounds-from-data', action='store_true',
+                   help="the paper's Eq. 1: bound the pitch angles and rates of both joints by "
+                        "the fitted trials' min/max head pitch and rate (written to the "
+                        'output and used by the nonlinear confirmation)')
     p.add_argument('--quiet', action='store_true', help='no progress bars')
     return p
 
@@ -45,7 +49,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
-    from headneck_analysis.mpc_adapter import write_weights_yaml
+    from headneck_analysis.mpc_adapter import data_bounds, write_mpc_config, write_weights_yaml
     from headneck_common.resources import config_path
     settings = load_fit_settings(args.config or config_path('fit.yaml', 'headneck_analysis'))
     if args.workers is not None:
@@ -53,10 +57,20 @@ def _run(args: argparse.Namespace) -> int:
     if args.no_confirm:
         settings = replace(settings, confirm=False)
     trials = [read_csv(p) for p in args.trials]
+    mpc_config, extra = args.mpc_config, {}
+    if args.bounds_from_data:
+        # the fast path is the unconstrained linear MPC (the bounds cannot act there); the
+        # nonlinear confirmation runs the RTI MPC with them
+        extra = data_bounds(trials)
+        mpc_config = write_mpc_config(
+            extra, args.out.with_suffix('.mpc.yaml'), args.mpc_config,
+            f'MPC settings of fit --bounds-from-data: {args.mpc_config or "mpc.yaml"} with '
+            'the pitch bounds of the fitted trials (Eq. 1)')
     res = fit(trials, settings, checkpoint=args.checkpoint, progress=not args.quiet,
-              mpc_config=args.mpc_config)
+              mpc_config=mpc_config)
     lines = [f'fitted to {", ".join(str(p) for p in args.trials)}',
              f'MPC settings: {json.dumps(res.mpc)}',
+             f'pitch bounds: {json.dumps(extra) if extra else "as in the MPC settings"}',
              f'times (s): {json.dumps({k: round(v, 1) for k, v in res.times.items()})}',
              f'evaluations: {json.dumps(res.evaluations)}',
              f'VAF fast path: {json.dumps(_round(res.vaf_linear))}']
@@ -71,11 +85,11 @@ def _run(args: argparse.Namespace) -> int:
             vv = confirm_nonlinear(res.weights, val, settings.controller,
                                    settings.skip_periods, settings.workers,
                                    torque_reference=settings.torque_reference,
-                                   mpc_config=args.mpc_config)
+                                   mpc_config=mpc_config)
             lines.append(f'VAF validation (nonlinear): {json.dumps(_round(vv))}')
     table = identifiability_table(res.identifiability)
     lines += ['identifiability:'] + table.splitlines()
-    write_weights_yaml(res.weights, args.out, 'headneck fit result\n' + '\n'.join(lines))
+    write_weights_yaml(res.weights, args.out, 'headneck fit result\n' + '\n'.join(lines), extra)
     summary = args.out.with_suffix('.fit.json')
     summary.write_text(json.dumps(res.summary(), indent=1, default=float), encoding='utf-8')
     csv = args.out.with_suffix('.identifiability.csv')

@@ -48,15 +48,8 @@ from headneck_common.conventions import (
     HEAD_SIGNALS, JOINT_NAMES, N_BASE_INPUT, N_JOINT_STATE, N_PERTURBATION, N_Q, N_STATE,
     STATE_P_BASE, STATE_V_BASE)
 from headneck_plant.dynamics import Dynamics, resting_base_input
+from headneck_mpc.ocp import MpcSettings, PAPER_WEIGHTS  # noqa: F401 (PAPER_WEIGHTS re-exported)
 from headneck_plant.integrator import rk4
-
-PAPER_WEIGHTS: Dict[str, float] = {
-    'q_lower_pitch': 7.4e3, 'q_upper_pitch': 9.5e4,
-    'qd_lower_pitch': 1.0e4, 'qd_upper_pitch': 4.6e3,
-    'tau_lower_pitch': 3.0e2, 'tau_upper_pitch': 9.8e1,
-}
-"""The six fitted weights of the paper (docs/references.md, 'Fitted weights')."""
-
 
 WEIGHT_VECTORS: Tuple[Tuple[str, str], ...] = (
     ('w_q', 'q'), ('w_qd', 'qd'), ('w_tau', 'tau'), ('wn_q', 'terminal_q'),
@@ -106,13 +99,13 @@ class MpcWeights:
     @classmethod
     def from_dict(cls, values: Mapping[str, float], base: Optional['MpcWeights'] = None,
                   terminal_follows: bool = True) -> 'MpcWeights':
-        """Weights from ``values`` by name over ``base`` (default :func:`default_weights`).
+        """Weights from ``values`` by name over ``base`` (default :func:`paper_weights`).
 
         With ``terminal_follows`` a stage state weight also sets its terminal weight (the
         paper reports one weight per variable; our choice). Unknown names raise ValueError.
         """
         names = weight_names()
-        current = (base or default_weights()).as_dict()
+        current = (base or paper_weights()).as_dict()
         for key, value in values.items():
             if key not in current:
                 raise ValueError(f'unknown MPC weight {key!r}; known: {", ".join(names)}')
@@ -123,17 +116,24 @@ class MpcWeights:
         return cls(tuple(v[0:12]), tuple(v[12:18]), tuple(v[18:30]))
 
 
-def default_weights() -> MpcWeights:
-    """The paper's six pitch weights; roll and yaw take the pitch weights of the same joint.
-
-    Roll/yaw values are our choice (the paper gives none; under anterior-posterior trunk
-    motion they are not excited). Terminal weights equal the stage weights (our choice).
-    """
+def paper_weights() -> MpcWeights:
+    """The paper's six pitch weights (:data:`PAPER_WEIGHTS`, config/mpc_paper.yaml); roll and
+    yaw take the pitch weights of the same joint, terminal weights equal the stage weights
+    (both our choices: the paper gives neither). The base the fit's weights are named
+    against (``MpcWeights.from_dict``)."""
     p = PAPER_WEIGHTS
     q = [p['q_lower_pitch']] * 3 + [p['q_upper_pitch']] * 3
     qd = [p['qd_lower_pitch']] * 3 + [p['qd_upper_pitch']] * 3
     r = [p['tau_lower_pitch']] * 3 + [p['tau_upper_pitch']] * 3
     return MpcWeights(tuple(q + qd), tuple(r), tuple(q + qd))
+
+
+def default_weights() -> MpcWeights:
+    """The MPC's default weights: those of ``headneck_mpc.ocp.MpcSettings()`` (= config/mpc.yaml,
+    fitted to the published FRFs), so the linear path and the nonlinear MPC default agree."""
+    s = MpcSettings()
+    return MpcWeights(tuple(s.w_q) + tuple(s.w_qd), tuple(s.w_tau),
+                      tuple(s.wn_q) + tuple(s.wn_qd))
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 
+import numpy as np
 import yaml
 
 from headneck_analysis.linearized import LinearMpcSpec, MpcWeights, WEIGHT_VECTORS
@@ -81,12 +82,15 @@ def rti_controller(dynamics: Dynamics, weights: Optional[MpcWeights] = None,
     return RtiController(settings, dynamics)
 
 
-def write_weights_yaml(weights: MpcWeights, path: Union[str, Path], comment: str = '') -> Path:
-    """Write ``weights`` as an ``mpc:`` weights section (header lines from ``comment``)."""
+def write_weights_yaml(weights: MpcWeights, path: Union[str, Path], comment: str = '',
+                       extra: Optional[Mapping[str, Any]] = None) -> Path:
+    """Write ``weights`` as an ``mpc:`` weights section (header lines from ``comment``),
+    followed by the MpcSettings fields in ``extra`` (e.g. :func:`data_bounds`)."""
     path = Path(path)
     head = ''.join(f'# {line}\n' for line in comment.splitlines())
-    body = yaml.safe_dump({'mpc': weight_fields(weights)}, default_flow_style=None,
-                          sort_keys=False)
+    section: Dict[str, Any] = dict(weight_fields(weights))
+    section.update(extra or {})
+    body = yaml.safe_dump({'mpc': section}, default_flow_style=None, sort_keys=False)
     path.write_text(head + body, encoding='utf-8')
     return path
 
@@ -130,3 +134,33 @@ def load_weights_yaml(path: Union[str, Path], base: Optional[MpcWeights] = None
     if not isinstance(tree, dict) or not isinstance(tree.get('mpc'), dict):
         raise UserInputError(f'{path}: missing top-level mapping "mpc"')
     return weights_from_fields(tree['mpc'], base, f'{path}: mpc')
+
+
+def data_bounds(trials: Sequence[Any]) -> Dict[str, Any]:
+    """The paper's Eq. 1 bounds from experimental trials: MpcSettings fields
+    ``pitch_bounds: data``, ``data_pitch`` = [min, max] of the head pitch rel. trunk (rad) and
+    ``data_pitch_rate`` = [min, max] of its rate (rad/s) over every sample of ``trials``."""
+    pitch = np.concatenate([np.asarray(t.signals['pitch'], dtype=float) for t in trials])
+    rate = np.concatenate([np.asarray(t.signals['pitch_rate'], dtype=float) for t in trials])
+    return {'pitch_bounds': 'data',
+            'data_pitch': [float(np.min(pitch)), float(np.max(pitch))],
+            'data_pitch_rate': [float(np.min(rate)), float(np.max(rate))]}
+
+
+def write_mpc_config(fields: Mapping[str, Any], path: Union[str, Path],
+                     base: Optional[Path] = None, comment: str = '') -> Path:
+    """Write an MPC settings YAML: the ``mpc:`` section of ``base`` (default the installed
+    mpc.yaml) with ``fields`` replaced; checked by loading it back (MpcConfigError named)."""
+    from headneck_common.resources import config_path
+    from headneck_mpc.ocp import load_mpc_settings
+    src = Path(base) if base is not None else config_path('mpc.yaml', 'headneck_mpc')
+    tree = load_yaml(src)
+    if not isinstance(tree, dict) or not isinstance(tree.get('mpc'), dict):
+        raise UserInputError(f'{src}: missing top-level mapping "mpc"')
+    tree['mpc'].update(fields)   # body_file is looked up in the config, wherever this is
+    path = Path(path)
+    head = ''.join(f'# {line}\n' for line in comment.splitlines())
+    path.write_text(head + yaml.safe_dump(tree, default_flow_style=None, sort_keys=False),
+                    encoding='utf-8')
+    load_mpc_settings(path)
+    return path

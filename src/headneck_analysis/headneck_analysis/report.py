@@ -11,7 +11,7 @@ CLI (``report``)::
 
     report --experiment exp.csv --model run.csv [--label ap_0p3_2p0] --out report_dir
     report --bag runs/X/bag [--experiment exp.csv] [--profile ap_0p3_2p0] --out report_dir
-    report --published happee2017_b8ec [--body body.yaml] [--weights w.yaml] --out report_dir
+    report --published happee2017_b8ec [--body body.yaml ...] [--weights w.yaml] --out report_dir
 
 ``--published NAME`` (repeatable; a reading, a set prefix or a CSV path,
 :func:`headneck_analysis.published.load_published`) overlays published FRF readings on the gain and
@@ -51,7 +51,7 @@ import numpy as np
 from headneck_analysis.experiment import read_csv, read_mcap, Trial
 from headneck_analysis.metrics import compare, Comparison, FRF_OBJECTIVES
 from headneck_analysis.published import (
-    comparison_rows, F_REPORT, load_published, model_frf, PublishedFrf)
+    comparison_rows, F_REPORT, load_published, model_frf, PublishedFrf, PublishedFrfError)
 from headneck_common.conventions import HEAD_UNITS
 from headneck_common.user_input import one_line, run_cli, UserInputError
 from perturbation_player.signals import ProfileError
@@ -195,27 +195,47 @@ PUBLISHED_GRID = np.geomspace(0.2, 10.0, 60)
 readings, 0.3-8 Hz)."""
 
 
+MODEL_COLOURS = ('tab:red', 'tab:blue', 'tab:green', 'tab:purple')
+"""Colours of the model curves of the published-only report, one per body (cycled)."""
+
+
 def published_report(published: Sequence[PublishedFrf], out: Path,
-                     body: Optional[Path] = None, weights: Optional[Path] = None,
-                     label: str = 'model') -> Path:
+                     bodies: Sequence[Optional[Path]] = (None,),
+                     weights: Optional[Path] = None) -> Path:
     """``published.png`` and ``published.md`` in ``out``: the linearized FRF of the MPC of
-    config/mpc.yaml (``body`` / ``weights`` YAML override it) against the readings; the table
-    gives gains and phases at :data:`F_REPORT` (readings interpolated, log-log)."""
+    config/mpc.yaml with each body of ``bodies`` (None: the MPC settings' body; ``weights``
+    YAML overrides the weights) against the readings, gain and phase of every head signal in
+    one figure; the table gives gains and phases at :data:`F_REPORT` (readings interpolated,
+    log-log). A body whose closed loop is unstable is listed as such (no curve)."""
     from headneck_analysis.mpc_adapter import load_weights_yaml
     w = load_weights_yaml(weights) if weights is not None else None
     signals = ('pitch', 'pitch_rate', 'x_rh', 'v_rh')
     f4 = np.asarray(F_REPORT)
-    both = model_frf(np.concatenate([PUBLISHED_GRID, f4]), body_path=body, weights=w)
+    models = []          # (label, FRF on the grid or None, FRF at f4 or None, why unstable)
+    for body in bodies:
+        label = Path(body).stem if body is not None else 'default body'
+        try:
+            both = model_frf(np.concatenate([PUBLISHED_GRID, f4]), body_path=body, weights=w)
+        except PublishedFrfError as exc:
+            models.append((label, None, None, one_line(exc)))
+            continue
+        models.append((label, {k: v[:PUBLISHED_GRID.size] for k, v in both.items()},
+                       {k: v[PUBLISHED_GRID.size:] for k, v in both.items()}, ''))
     out.mkdir(parents=True, exist_ok=True)
-    grid = {k: v[:PUBLISHED_GRID.size] for k, v in both.items()}
-    at_f4 = {k: v[PUBLISHED_GRID.size:] for k, v in both.items()}
     fig, axes = plt.subplots(2, 4, figsize=(18, 7.5), constrained_layout=True)
     for col, k in enumerate(signals):
         unit = HEAD_UNITS[k]
-        ph = np.degrees(np.unwrap(np.angle(grid[k])))
-        axes[0, col].loglog(PUBLISHED_GRID, np.abs(grid[k]), '-', color='tab:red', label=label)
-        axes[1, col].semilogx(PUBLISHED_GRID, ph, '-', color='tab:red', label=label)
-        overlay_published(axes[0, col], axes[1, col], k, published, PUBLISHED_GRID, ph)
+        ph = None
+        for i, (label, grid, _, _) in enumerate(models):
+            if grid is None:
+                continue
+            colour = MODEL_COLOURS[i % len(MODEL_COLOURS)]
+            phase = np.degrees(np.unwrap(np.angle(grid[k])))
+            ph = phase if ph is None else ph
+            axes[0, col].loglog(PUBLISHED_GRID, np.abs(grid[k]), '-', color=colour, label=label)
+            axes[1, col].semilogx(PUBLISHED_GRID, phase, '-', color=colour, label=label)
+        overlay_published(axes[0, col], axes[1, col], k, published, PUBLISHED_GRID,
+                          ph if ph is not None else np.zeros(PUBLISHED_GRID.size))
         axes[0, col].set(title=f'{LABELS[k]}: gain', xlabel='frequency (Hz)',
                          ylabel=f'gain ({unit} per m/s$^2$)')
         axes[1, col].set(title='phase', xlabel='frequency (Hz)', ylabel='phase (deg)')
@@ -224,24 +244,29 @@ def published_report(published: Sequence[PublishedFrf], out: Path,
             ax.set_xticks(FREQ_TICKS, [f'{f:g}' for f in FREQ_TICKS])
             ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.legend(fontsize=8)
-    fig.suptitle(f'{label} (linearized MPC loop) vs published readings, per m/s$^2$ of trunk '
-                 'x acceleration')
+    fig.suptitle('linearized MPC loop vs published readings, per m/s$^2$ of trunk x '
+                 'acceleration')
     fig.savefig(out / 'published.png', dpi=90)
     plt.close(fig)
-    rows = comparison_rows(published, at_f4, f4)
     lines = ['# Model vs published FRF readings', '',
-             f'Model: {label}, linearized MPC loop (bounds inactive), body '
-             f'`{body or "of config/mpc.yaml"}`, weights `{weights or "of config/mpc.yaml"}`. '
+             f'Model: linearized MPC loop (bounds inactive), weights '
+             f'`{weights or "of config/mpc.yaml"}`, bodies: '
+             + ', '.join(f'`{b or "of config/mpc.yaml"}`' for b in bodies) + '. '
              'Gains per m/s^2 of trunk x acceleration (SI: rad, rad/s, m, m/s); readings '
              'interpolated log-log (* = extrapolated beyond the reading).', '',
-             '| reading | signal | f (Hz) | published gain | model gain | model/published | '
-             'published phase (deg) | model phase (deg) |', '|---|---|---|---|---|---|---|---|']
-    for r in rows:
-        star = '*' if r['extrapolated'] else ''
-        lines.append(f'| {r["reading"]} | {r["signal"]} | {r["frequency_hz"]:g}{star} | '
-                     f'{r["published_gain"]:.4g} | {r["model_gain"]:.4g} | '
-                     f'{r["gain_ratio"]:.3g} | {r["published_phase_deg"]:.0f} | '
-                     f'{r["model_phase_deg"]:.0f} |')
+             '| body | reading | signal | f (Hz) | published gain | model gain | '
+             'model/published | published phase (deg) | model phase (deg) |',
+             '|---|---|---|---|---|---|---|---|---|']
+    for label, _, at_f4, why in models:
+        if at_f4 is None:
+            lines.append(f'| {label} | unstable closed loop: {why} | | | | | | | |')
+            continue
+        for r in comparison_rows(published, at_f4, f4):
+            star = '*' if r['extrapolated'] else ''
+            lines.append(f'| {label} | {r["reading"]} | {r["signal"]} | '
+                         f'{r["frequency_hz"]:g}{star} | {r["published_gain"]:.4g} | '
+                         f'{r["model_gain"]:.4g} | {r["gain_ratio"]:.3g} | '
+                         f'{r["published_phase_deg"]:.0f} | {r["model_phase_deg"]:.0f} |')
     for pr in published:
         lines += ['', f'## {pr.name}', '']
         lines += [f'- {k}: {v}' for k, v in pr.meta.items()]
@@ -394,7 +419,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--skip-periods', type=int, default=1)
     p.add_argument('--published', action='append', default=[], metavar='NAME',
                    help='overlay published FRF readings (name, set prefix or CSV; repeatable)')
-    p.add_argument('--body', type=Path, help='body YAML of the published-only report')
+    p.add_argument('--body', type=Path, action='append', default=[],
+                   help='body YAML of the published-only report (repeatable: one curve each)')
     p.add_argument('--weights', type=Path, help='weights YAML of the published-only report')
     p.add_argument('--out', type=Path, required=True, help='output directory')
     args = p.parse_args(argv)
@@ -405,7 +431,7 @@ def _run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     published = [r for name in args.published for r in load_published(name)]
     if published and args.bag is None and args.experiment is None and args.model is None:
         try:
-            path = published_report(published, args.out, args.body, args.weights)
+            path = published_report(published, args.out, args.body or [None], args.weights)
         except (ValueError, OSError) as exc:
             print(f'report: {one_line(exc)}', file=sys.stderr)
             return 2

@@ -240,3 +240,42 @@ def test_identifiability_of_a_known_quadratic_flat_direction_and_indefinite_esti
     for name in names:
         assert table[name]['marginal_decades'] >= table[name]['conditional_decades'] - 1e-12
     assert table['a']['slope_pct_per_decade'] == 0.5
+
+
+@pytest.mark.timeout(300)
+def test_fit_bounds_from_data_writes_eq1_bounds_and_confirms_with_them(
+        setup, tmp_path, capsys):
+    # `fit --bounds-from-data`: the pitch bounds of both joints = the fitted trials' min/max
+    # head pitch and pitch rate (the paper's Eq. 1), in the output weights YAML and in the MPC
+    # settings the nonlinear confirmation ran with (<out>.mpc.yaml, loadable)
+    from headneck_analysis.experiment import write_csv
+    from headneck_analysis.fit_cli import main
+    from headneck_mpc.ocp import load_mpc_settings, PITCH_JOINTS
+    import yaml
+    _, _, fit_trials, _ = setup
+    trial = fit_trials[0]
+    csv = write_csv(trial, tmp_path / 'bw.csv')
+    cfg = tmp_path / 'fit.yaml'
+    cfg.write_text(yaml.safe_dump({'fit': {
+        'popsize': 2, 'maxiter': 1, 'minimax_maxiter': 1, 'workers': 1, 'confirm': True}}),
+        encoding='utf-8')
+    out = tmp_path / 'w.yaml'
+    assert main(['--trials', str(csv), '--config', str(cfg), '--out', str(out), '--quiet',
+                 '--bounds-from-data']) == 0
+    from headneck_analysis.experiment import read_csv
+    read = read_csv(csv)
+    want_q = [float(np.min(read.signals['pitch'])), float(np.max(read.signals['pitch']))]
+    want_qd = [float(np.min(read.signals['pitch_rate'])),
+               float(np.max(read.signals['pitch_rate']))]
+    written = yaml.safe_load(out.read_text(encoding='utf-8'))['mpc']
+    assert written['pitch_bounds'] == 'data'
+    assert written['data_pitch'] == pytest.approx(want_q, rel=1e-12)
+    assert written['data_pitch_rate'] == pytest.approx(want_qd, rel=1e-12)
+    mpc = load_mpc_settings(out.with_suffix('.mpc.yaml'))
+    lo, hi = mpc.state_bounds()
+    for j in PITCH_JOINTS:
+        assert (lo[j], hi[j]) == pytest.approx(tuple(want_q), rel=1e-12)
+        assert (lo[6 + j], hi[6 + j]) == pytest.approx(tuple(want_qd), rel=1e-12)
+    load_mpc_settings(out)          # the output itself is a valid MPC settings file
+    text = capsys.readouterr().out
+    assert 'pitch bounds: {"pitch_bounds": "data"' in text and 'VAF nonlinear' in text

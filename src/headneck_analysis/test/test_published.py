@@ -147,6 +147,23 @@ def test_report_published_only_writes_table_and_figure(tmp_path, capsys):
     assert md.count('| happee2017_b8ec_x_rh | v_rh |') == 4
 
 
+def test_report_compares_bodies_in_one_figure_and_table(tmp_path):
+    # issue 14: the default (C0/C1) body and the two-rod body of the paper's text, side by
+    # side on the readings; a body with an unstable loop is listed as such, not dropped
+    from headneck_common.resources import config_path
+    bodies = [config_path('body_50th_male.yaml'), config_path('body_two_rod.yaml')]
+    args = ['--published', 'happee2017_b8ec', '--out', str(tmp_path)]
+    for b in bodies:
+        args += ['--body', str(b)]
+    assert report_main(args) == 0
+    md = (tmp_path / 'published.md').read_text()
+    for b in bodies:
+        rows = [line for line in md.splitlines() if line.startswith(f'| {b.stem} |')]
+        assert rows, (b.stem, md)
+        assert all('unstable' in r for r in rows) or len(rows) >= 8, rows
+    assert (tmp_path / 'published.png').stat().st_size > 10_000
+
+
 def test_report_unknown_published_name_exits_2_with_one_line(tmp_path, capsys):
     assert report_main(['--published', 'no_such_reading', '--out', str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
@@ -178,16 +195,17 @@ def test_trial_report_overlays_the_readings(tmp_path):
     assert pitch[0] != pitch[1]
 
 
-def test_the_shipped_published_fit_responds_with_the_published_magnitude():
-    """config/mpc_published_fit.yaml (issue 14's alternative weights): its linearized head
-    pitch and X_RH gains lie within a factor 1.7 of the Happee 2017 readings at 0.3, 1, 2.5
-    and 8 Hz (measured ratios 0.64-1.15), where the paper's weights are 30-100x too small."""
-    from pathlib import Path
+def test_the_default_weights_respond_with_the_published_magnitude():
+    """config/mpc.yaml (issue 14: weights fitted to the published readings, the default): its
+    linearized head pitch and X_RH gains lie within a factor 1.7 of the Happee 2017 readings
+    at 0.3, 1, 2.5 and 8 Hz (measured ratios 0.64-1.15), where the paper's weights
+    (config/mpc_paper.yaml) are 30-100x too small."""
+    from headneck_common.resources import config_path
     from headneck_analysis.published import comparison_rows, load_published, model_frf
-    path = Path(__file__).resolve().parents[3] / 'config' / 'mpc_published_fit.yaml'
+    paper = config_path('mpc_paper.yaml', 'headneck_mpc')
     freqs = np.array([0.3, 1.0, 2.5, 8.0])
     readings = load_published('happee2017_b8ec')
-    for cfg, low, high in ((path, 1 / 1.7, 1.7), (None, 0.0, 0.05)):
+    for cfg, low, high in ((None, 1 / 1.7, 1.7), (paper, 0.0, 0.05)):
         rows = [r for r in comparison_rows(readings, model_frf(freqs, mpc_config=cfg), freqs)
                 if r['signal'] in ('pitch', 'x_rh')]
         assert {r['signal'] for r in rows} == {'pitch', 'x_rh'}

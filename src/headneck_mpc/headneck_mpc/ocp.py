@@ -46,15 +46,15 @@ model and its sensitivities, LSQ residuals, bounds, layout), which both controll
 tests build from.
 """
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 import math
 from pathlib import Path
-from typing import Any, List, Mapping, Tuple, Union
+from typing import Any, Dict, List, Mapping, Tuple, Union
 
 import casadi as ca
 import numpy as np
 
-from headneck_common.conventions import N_BASE_INPUT, N_JOINT_STATE, N_Q, TICK_DT
+from headneck_common.conventions import JOINT_NAMES, N_BASE_INPUT, N_JOINT_STATE, N_Q, TICK_DT
 from headneck_common.resources import config_path
 from headneck_plant.dynamics import angles_of, Dynamics, gimbal, rpy_matrix
 from headneck_plant.model import load_body
@@ -99,15 +99,18 @@ class MpcSettings:
             mode of the default body linearized upright has |lambda| = 13.5 1/s, so
             h |lambda| = 0.07, far inside RK4's stability limit of 2.8; each substep doubles
             the preparation time. The plant integrates with its own setting (2).
-        w_q: stage weights of the joint angles, 1/rad^2. Paper fit: lower pitch 7.4e3, upper
-            pitch 9.5e4; roll and yaw ours: equal to the pitch weight of the same joint.
-        w_qd: stage weights of the joint rates, s^2/rad^2. Paper fit: lower pitch 1.0e4, upper
-            pitch 4.6e3; roll/yaw ours: as pitch of the same joint.
-        w_tau: stage weights of the torques, 1/(N m)^2. Paper fit: lower pitch 3.0e2, upper
-            pitch 9.8e1; roll/yaw ours: as pitch of the same joint.
+        w_q: stage weights of the joint angles, 1/rad^2. Default: the weights fitted to the
+            published FRFs (config/mpc.yaml gives the fit; README "The paper's model and the
+            magnitude humans show"); the paper's own fit (lower pitch 7.4e3, upper pitch 9.5e4, and
+            the rates and torques below) is config/mpc_paper.yaml, :data:`PAPER_WEIGHTS`.
+            Roll and yaw ours: equal to the pitch weight of the same joint.
+        w_qd: stage weights of the joint rates, s^2/rad^2 (paper: 1.0e4, 4.6e3).
+        w_tau: stage weights of the torques, 1/(N m)^2 (paper: 3.0e2, 9.8e1).
         w_head_pitch_world: stage weight of the head pitch in the world frame, 1/rad^2
             (0 = off, the default; our optional output term).
-        wn_q, wn_qd: terminal weights of angles and rates (ours: equal to the stage weights).
+        wn_q, wn_qd: terminal weights of angles and rates (not published by the paper;
+            fitted with the stage weights in the default, equal to the stage weights in
+            config/mpc_paper.yaml).
         wn_head_pitch_world: terminal weight of the head pitch in world (ours: as the stage).
         q_min, q_max: joint angle bounds on x_1..x_N, rad (inf = unbounded). Ours: pitch
             +-0.5 rad, far beyond the few degrees of the experimental responses
@@ -116,6 +119,14 @@ class MpcSettings:
         qd_min, qd_max: joint rate bounds on x_1..x_N, rad/s. Ours: pitch +-5 rad/s, roll/yaw
             free.
         tau_min, tau_max: torque bounds, N m (paper: -20..20 on every joint).
+        pitch_bounds: where the pitch angle and rate bounds of both joints come from:
+            'config' (default: q_min/q_max, qd_min/qd_max above) or 'data' (the paper's Eq. 1:
+            the experiment's minimum and maximum head pitch rel. trunk, ``data_pitch``, and
+            pitch rate, ``data_pitch_rate``, bound the pitch angle and rate of both joints;
+            written by ``fit --bounds-from-data``). Roll and yaw keep q_min/q_max, qd_min/
+            qd_max. An infeasible QP is handled by ``relax_ticks``.
+        data_pitch: (min, max) experimental head pitch rel. trunk, rad (used with 'data').
+        data_pitch_rate: (min, max) experimental head pitch rate, rad/s (used with 'data').
         qp_iter_max: HPIPM iteration limit per QP (ours).
         qp_tol: HPIPM tolerance on the stationarity, equality, inequality and complementarity
             residuals (absolute; ours: 1e-6, the torques then agree with 1e-8 to 1e-9 N m).
@@ -152,12 +163,12 @@ class MpcSettings:
     dt: float = TICK_DT
     horizon: int = 25
     substeps: int = 1
-    w_q: Tuple[float, ...] = _six(7.4e3, 7.4e3, 7.4e3, 9.5e4, 9.5e4, 9.5e4)
-    w_qd: Tuple[float, ...] = _six(1.0e4, 1.0e4, 1.0e4, 4.6e3, 4.6e3, 4.6e3)
-    w_tau: Tuple[float, ...] = _six(3.0e2, 3.0e2, 3.0e2, 9.8e1, 9.8e1, 9.8e1)
+    w_q: Tuple[float, ...] = _six(3.641e5, 3.641e5, 3.641e5, 9.5e4, 9.5e4, 9.5e4)
+    w_qd: Tuple[float, ...] = _six(922.4, 922.4, 922.4, 0.46, 0.46, 0.46)
+    w_tau: Tuple[float, ...] = _six(946.5, 946.5, 946.5, 12.63, 12.63, 12.63)
     w_head_pitch_world: float = 0.0
-    wn_q: Tuple[float, ...] = _six(7.4e3, 7.4e3, 7.4e3, 9.5e4, 9.5e4, 9.5e4)
-    wn_qd: Tuple[float, ...] = _six(1.0e4, 1.0e4, 1.0e4, 4.6e3, 4.6e3, 4.6e3)
+    wn_q: Tuple[float, ...] = _six(7.0, 7.0, 7.0, 9.712, 9.712, 9.712)
+    wn_qd: Tuple[float, ...] = _six(1.329, 1.329, 1.329, 0.46, 0.46, 0.46)
     wn_head_pitch_world: float = 0.0
     q_min: Tuple[float, ...] = _six(-0.5, -math.inf, -math.inf, -0.5, -math.inf, -math.inf)
     q_max: Tuple[float, ...] = _six(0.5, math.inf, math.inf, 0.5, math.inf, math.inf)
@@ -165,6 +176,9 @@ class MpcSettings:
     qd_max: Tuple[float, ...] = _six(5.0, math.inf, math.inf, 5.0, math.inf, math.inf)
     tau_min: Tuple[float, ...] = _six(*([-20.0] * 6))
     tau_max: Tuple[float, ...] = _six(*([20.0] * 6))
+    pitch_bounds: str = 'config'
+    data_pitch: Tuple[float, float] = (-math.inf, math.inf)
+    data_pitch_rate: Tuple[float, float] = (-math.inf, math.inf)
     qp_iter_max: int = 30
     qp_tol: float = 1e-6
     qp_mu0: float = 1e4
@@ -191,7 +205,13 @@ class MpcSettings:
 
     def state_bounds(self) -> Tuple[np.ndarray, np.ndarray]:
         """(lower, upper) bounds of x = [q, qd] (12), rad and rad/s."""
-        return (np.array([*self.q_min, *self.qd_min]), np.array([*self.q_max, *self.qd_max]))
+        lo = np.array([*self.q_min, *self.qd_min])
+        hi = np.array([*self.q_max, *self.qd_max])
+        if self.pitch_bounds == 'data':   # the paper's Eq. 1 on both pitch joints
+            for j in PITCH_JOINTS:
+                lo[j], hi[j] = self.data_pitch
+                lo[N_Q + j], hi[N_Q + j] = self.data_pitch_rate
+        return lo, hi
 
     def torque_bounds(self) -> Tuple[np.ndarray, np.ndarray]:
         """(lower, upper) torque bounds (6), N m."""
@@ -210,6 +230,18 @@ TORQUE_REFERENCES = ('gravity', 'zero')
 """Allowed values of MpcSettings.torque_reference."""
 QP_BACKENDS = ('riccati', 'hpipm')
 """Allowed values of MpcSettings.qp_backend."""
+PAPER_WEIGHTS: Dict[str, float] = {
+    'q_lower_pitch': 7.4e3, 'q_upper_pitch': 9.5e4,
+    'qd_lower_pitch': 1.0e4, 'qd_upper_pitch': 4.6e3,
+    'tau_lower_pitch': 3.0e2, 'tau_upper_pitch': 9.8e1,
+}
+"""The six fitted weights of the paper (docs/references.md, 'Fitted weights'): 1/rad^2,
+s^2/rad^2, 1/(N m)^2; config/mpc_paper.yaml uses them (terminal = stage, roll/yaw = pitch)."""
+PITCH_BOUNDS = ('config', 'data')
+"""Allowed values of MpcSettings.pitch_bounds."""
+_RANGE_FIELDS = ('data_pitch', 'data_pitch_rate')
+PITCH_JOINTS: Tuple[int, ...] = tuple(i for i, n in enumerate(JOINT_NAMES) if n.endswith('_pitch'))
+"""Indices of the pitch joints (lower, upper) in JOINT_NAMES order."""
 
 
 def _validate(s: MpcSettings) -> None:
@@ -254,6 +286,29 @@ def _validate(s: MpcSettings) -> None:
     if s.qp_backend not in QP_BACKENDS:
         raise MpcConfigError(f'mpc.qp_backend: expected one of {QP_BACKENDS}, got '
                              f'{s.qp_backend!r}')
+    if s.pitch_bounds not in PITCH_BOUNDS:
+        raise MpcConfigError(f'mpc.pitch_bounds: expected one of {PITCH_BOUNDS}, got '
+                             f'{s.pitch_bounds!r}')
+    for name in _RANGE_FIELDS:
+        v = getattr(s, name)
+        if len(v) != 2 or any(math.isnan(c) for c in v) or not v[0] < v[1]:
+            raise MpcConfigError(f'mpc.{name}: expected [min, max] with min < max, got '
+                                 f'{list(v)}')
+        if s.pitch_bounds == 'data' and not (math.isfinite(v[0]) and math.isfinite(v[1])):
+            raise MpcConfigError(f'mpc.{name}: pitch_bounds is data, so the range must be '
+                                 f'finite (fit --bounds-from-data writes it), got {list(v)}')
+
+
+def paper_settings(**changes: Any) -> MpcSettings:
+    """MpcSettings with the paper's weights (:data:`PAPER_WEIGHTS`; roll/yaw = pitch of the
+    same joint, terminal = stage, ours) instead of the default's, plus ``changes``: what
+    config/mpc_paper.yaml holds over config/mpc.yaml."""
+    p = PAPER_WEIGHTS
+    q = _six(*[p['q_lower_pitch']] * 3, *[p['q_upper_pitch']] * 3)
+    qd = _six(*[p['qd_lower_pitch']] * 3, *[p['qd_upper_pitch']] * 3)
+    tau = _six(*[p['tau_lower_pitch']] * 3, *[p['tau_upper_pitch']] * 3)
+    return replace(MpcSettings(), **{'w_q': q, 'w_qd': qd, 'w_tau': tau, 'wn_q': q,
+                                     'wn_qd': qd, **changes})
 
 
 def _parse_number(v: Any, where: str) -> float:
@@ -290,8 +345,13 @@ def settings_from_dict(tree: Mapping[str, Any], where: str = 'mpc') -> MpcSettin
             if not isinstance(value, (list, tuple)):
                 raise MpcConfigError(f'{path}: expected a list of {N_Q} numbers, got {value!r}')
             kwargs[key] = tuple(_parse_number(v, f'{path}[{i}]') for i, v in enumerate(value))
-        elif key in ('torque_reference', 'qp_backend'):
-            allowed = TORQUE_REFERENCES if key == 'torque_reference' else QP_BACKENDS
+        elif key in _RANGE_FIELDS:
+            if not isinstance(value, (list, tuple)) or len(value) != 2:
+                raise MpcConfigError(f'{path}: expected [min, max], got {value!r}')
+            kwargs[key] = tuple(_parse_number(v, f'{path}[{i}]') for i, v in enumerate(value))
+        elif key in ('torque_reference', 'qp_backend', 'pitch_bounds'):
+            allowed = {'torque_reference': TORQUE_REFERENCES, 'qp_backend': QP_BACKENDS,
+                       'pitch_bounds': PITCH_BOUNDS}[key]
             if value not in allowed:
                 raise MpcConfigError(f'{path}: expected one of {allowed}, got {value!r}')
             kwargs[key] = value

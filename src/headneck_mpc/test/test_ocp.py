@@ -12,7 +12,8 @@ from headneck_plant.dynamics import resting_base_input, rpy_matrix
 from headneck_plant.integrator import rk4
 from headneck_mpc.ocp import (
     gravity_torque, load_mpc_settings, lsq_functions, MpcConfigError, MpcSettings, NU, NX,
-    ode_jacobian, OcpLayout, prediction_dynamics, rk4_sensitivities, settings_from_dict)
+    ode_jacobian, OcpLayout, paper_settings, prediction_dynamics, rk4_sensitivities,
+    settings_from_dict)
 
 pytestmark = pytest.mark.unit
 
@@ -30,15 +31,22 @@ def _random_point(dyn, seed):
     return x, u, b
 
 
-def test_defaults_are_the_paper_weights_and_file_matches():
+def test_defaults_are_the_published_fit_and_the_files_match():
     s = MpcSettings()
-    # Paper section 3 fitted weights (docs/references.md), pitch DoF = indices 0 and 3.
-    assert (s.w_q[0], s.w_q[3]) == (7.4e3, 9.5e4)
-    assert (s.w_qd[0], s.w_qd[3]) == (1.0e4, 4.6e3)
-    assert (s.w_tau[0], s.w_tau[3]) == (3.0e2, 9.8e1)
+    # The default weights: fitted to the published FRFs (config/mpc.yaml), pitch DoF = 0, 3.
+    assert (s.w_q[0], s.w_q[3]) == (3.641e5, 9.5e4)
+    assert (s.wn_q[0], s.wn_q[3]) == (7.0, 9.712)
     assert s.tau_min == (-20.0,) * 6 and s.tau_max == (20.0,) * 6
     assert (s.dt, s.horizon) == (0.005, 25)
+    assert s.pitch_bounds == 'config'
     assert load_mpc_settings(config_path('mpc.yaml', 'headneck_mpc')) == s
+    # The paper's section 3 fitted weights (docs/references.md): config/mpc_paper.yaml
+    p = paper_settings()
+    assert (p.w_q[0], p.w_q[3]) == (7.4e3, 9.5e4)
+    assert (p.w_qd[0], p.w_qd[3]) == (1.0e4, 4.6e3)
+    assert (p.w_tau[0], p.w_tau[3]) == (3.0e2, 9.8e1)
+    assert p.wn_q == p.w_q and p.wn_qd == p.w_qd
+    assert load_mpc_settings(config_path('mpc_paper.yaml', 'headneck_mpc')) == p
 
 
 @pytest.mark.parametrize('tree, field', [

@@ -7,7 +7,7 @@ import pytest
 
 from headneck_plant.integrator import PlantIntegrator
 from perturbation_player.signals import load_profile
-from headneck_mpc.ocp import MpcConfigError, MpcSettings, prediction_dynamics
+from headneck_mpc.ocp import MpcConfigError, MpcSettings, paper_settings, prediction_dynamics
 from headneck_mpc.simulate import run_closed_loop
 from headneck_mpc.controller_stats import ControllerStats
 from headneck_mpc.converged import ConvergedController
@@ -18,9 +18,11 @@ from headneck_mpc.solver import RtiController
 pytestmark = pytest.mark.unit
 
 DT = 0.005
-SETTINGS = replace(MpcSettings(), feedback_budget_ms=1e9)
-"""No time budget in these functional tests: a loaded test machine must not change results
-(the budget path is tested on its own with an injected overrun)."""
+SETTINGS = paper_settings(feedback_budget_ms=1e9)
+"""The paper's weights (the assertions below describe their responses; the default weights
+are run in test_default_weights.py) and no time budget in these functional tests: a loaded
+test machine must not change results (the budget path is tested on its own with an injected
+overrun)."""
 
 
 @pytest.fixture(scope='module')
