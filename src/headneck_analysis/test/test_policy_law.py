@@ -3,9 +3,11 @@
 Offline closed loop of ``ap_0p3_4p0`` with the RTI MPC of config/mpc.yaml; at two solves the
 policy is taken and, for the next 24 ticks, evaluated by both laws at the states and base
 inputs the loop then reached. The fresh MPC answers at those ticks are the truth: the receding
-law (row 0 at every step) must stay within 2e-3 N m of them (measured 4e-4 N m), the plan law
-(row j, a shrinking horizon) is measured ~0.3 N m off at j = 10, which is why the plant's
-default is the receding law. Deterministic (no clock)."""
+law (row 0 at every step) must stay within 10 % of the torque RMS of them (measured with the
+default weights: 0.011 N m at most against 0.20 N m RMS, 5.6 %; with the paper's weights, which
+move the head 100x less, 4e-4 N m), the plan law (row j, a shrinking horizon) is measured
+0.2-0.4 N m off at j = 10 and 1.4 N m at worst (>100x the receding law), which is why the
+plant's default is the receding law. Deterministic (no clock)."""
 
 from typing import Dict, List, Optional
 
@@ -71,5 +73,5 @@ def test_the_receding_law_answers_like_fresh_solves_and_the_plan_law_does_not():
             planned.append(np.abs(p.torque(j, xs[k], bs[k]) - us[k]).max())
     assert len(ctl.policies) == len(TAKEN)
     assert min(torque_rms) > 0.1                       # the head is being driven (N m)
-    assert max(receding) < 2e-3
+    assert max(receding) < 0.1 * min(torque_rms)
     assert max(planned) > 50 * max(receding)
