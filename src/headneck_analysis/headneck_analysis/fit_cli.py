@@ -4,6 +4,8 @@ Usage::
 
     fit --trials exp_1p2.csv exp_2p0.csv ... [--validate other.csv ...] [--config fit.yaml]
         --out fitted_weights.yaml [--checkpoint fit.ckpt.json] [--workers 2] [--no-confirm]
+        [--bounds-from-data]
+    fit --published happee2017_b8ec [--body body.yaml] [--mpc-config mpc.yaml] --out w.yaml
 
 Writes the weights YAML, ``<out>.fit.json`` (the whole result) and
 ``<out>.identifiability.csv``; the method is in :mod:`headneck_analysis.fitting`.
@@ -17,14 +19,22 @@ from typing import Dict, Optional, Sequence
 
 
 from headneck_analysis.experiment import read_csv
-from headneck_common.user_input import run_cli
 from headneck_analysis.fitting import (
     confirm_nonlinear, fit, identifiability_table, load_fit_settings)
+from headneck_common.user_input import run_cli, UserInputError
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='fit', description=__doc__.split('\n')[0])
-    p.add_argument('--trials', type=Path, nargs='+', required=True, help='trial CSVs to fit')
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument('--trials', type=Path, nargs='+', help='trial CSVs to fit')
+    src.add_argument('--published', metavar='NAME',
+                     help='fit to published FRF readings instead (name or set prefix of '
+                          'config/published_frf, or a CSV; headneck_analysis.fit_published)')
+    p.add_argument('--body', type=Path,
+                   help='with --published: body YAML (default the MPC settings\' body)')
+    p.add_argument('--no-global', action='store_true',
+                   help='with --published: local least squares from the starts only')
     p.add_argument('--validate', type=Path, nargs='*', default=(), help='held-out trial CSVs')
     p.add_argument('--config', type=Path, help='fit settings YAML (default config fit.yaml)')
     p.add_argument('--mpc-config', type=Path,
@@ -49,6 +59,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
+    if args.published is not None:
+        from headneck_analysis.fit_published import PublishedFitSettings, run
+        from headneck_analysis.published import load_published
+        readings = load_published(args.published)
+        _, lines = run(readings, args.out, args.mpc_config, args.body,
+                       PublishedFitSettings(global_search=not args.no_global))
+        print('\n'.join(lines))
+        return 0
+    if args.body is not None or args.no_global:
+        raise UserInputError('fit: --body and --no-global go with --published')
     from headneck_analysis.mpc_adapter import data_bounds, write_mpc_config, write_weights_yaml
     from headneck_common.resources import config_path
     settings = load_fit_settings(args.config or config_path('fit.yaml', 'headneck_analysis'))

@@ -11,7 +11,8 @@ CLI (``report``)::
 
     report --experiment exp.csv --model run.csv [--label ap_0p3_2p0] --out report_dir
     report --bag runs/X/bag [--experiment exp.csv] [--profile ap_0p3_2p0] --out report_dir
-    report --published happee2017_b8ec [--body body.yaml ...] [--weights w.yaml] --out report_dir
+    report --published happee2017_b8ec [--body body.yaml[:w.yaml] ...] [--weights w.yaml]
+        --out report_dir
 
 ``--published NAME`` (repeatable; a reading, a set prefix or a CSV path,
 :func:`headneck_analysis.published.load_published`) overlays published FRF readings on the gain and
@@ -195,7 +196,18 @@ PUBLISHED_GRID = np.geomspace(0.2, 10.0, 60)
 readings, 0.3-8 Hz)."""
 
 
-MODEL_COLOURS = ('tab:red', 'tab:blue', 'tab:green', 'tab:purple')
+def _body_and_weights(entry: Optional[Path]) -> Tuple[Optional[Path], Optional[Path]]:
+    """``BODY`` or ``BODY:WEIGHTS`` of ``report --body`` -> (body YAML, its own weights YAML)."""
+    if entry is None:
+        return None, None
+    text = str(entry)
+    if ':' in text:
+        body, own = text.split(':', 1)
+        return Path(body), Path(own)
+    return Path(text), None
+
+
+MODEL_COLOURS = ('tab:red', 'tab:blue', 'tab:purple', 'tab:orange')
 """Colours of the model curves of the published-only report, one per body (cycled)."""
 
 
@@ -208,12 +220,16 @@ def published_report(published: Sequence[PublishedFrf], out: Path,
     one figure; the table gives gains and phases at :data:`F_REPORT` (readings interpolated,
     log-log). A body whose closed loop is unstable is listed as such (no curve)."""
     from headneck_analysis.mpc_adapter import load_weights_yaml
-    w = load_weights_yaml(weights) if weights is not None else None
     signals = ('pitch', 'pitch_rate', 'x_rh', 'v_rh')
     f4 = np.asarray(F_REPORT)
     models = []          # (label, FRF on the grid or None, FRF at f4 or None, why unstable)
-    for body in bodies:
+    for entry in bodies:
+        body, own = _body_and_weights(entry)
+        wfile = own or weights
+        w = load_weights_yaml(wfile) if wfile is not None else None
         label = Path(body).stem if body is not None else 'default body'
+        if own is not None:
+            label += f' ({Path(own).stem})'
         try:
             both = model_frf(np.concatenate([PUBLISHED_GRID, f4]), body_path=body, weights=w)
         except PublishedFrfError as exc:
@@ -250,7 +266,7 @@ def published_report(published: Sequence[PublishedFrf], out: Path,
     plt.close(fig)
     lines = ['# Model vs published FRF readings', '',
              f'Model: linearized MPC loop (bounds inactive), weights '
-             f'`{weights or "of config/mpc.yaml"}`, bodies: '
+             f'`{weights or "of config/mpc.yaml"}` unless a body names its own, bodies: '
              + ', '.join(f'`{b or "of config/mpc.yaml"}`' for b in bodies) + '. '
              'Gains per m/s^2 of trunk x acceleration (SI: rad, rad/s, m, m/s); readings '
              'interpolated log-log (* = extrapolated beyond the reading).', '',
@@ -420,7 +436,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--published', action='append', default=[], metavar='NAME',
                    help='overlay published FRF readings (name, set prefix or CSV; repeatable)')
     p.add_argument('--body', type=Path, action='append', default=[],
-                   help='body YAML of the published-only report (repeatable: one curve each)')
+                   help='body YAML of the published-only report, BODY or BODY:WEIGHTS (its own '
+                        'weights YAML); repeatable: one curve each')
     p.add_argument('--weights', type=Path, help='weights YAML of the published-only report')
     p.add_argument('--out', type=Path, required=True, help='output directory')
     args = p.parse_args(argv)
