@@ -16,9 +16,10 @@ mpc:
   # README "The paper's model and the magnitude humans show"): linearized least squares of log
   # gain and phase of head pitch and X_RH, default body, five stage and four terminal weights
   # free, q_upper_pitch held at the paper's 9.5e4 (a common scale leaves the MPC unchanged);
-  # roll/yaw = pitch of the same joint (ours). Three weights ended at the search bounds: not
-  # identified values. With the paper's own
-  # weights (config/mpc_paper.yaml) the head responds 50-120x less than people do.
+  # roll/yaw = pitch of the same joint (ours); `fit --published happee2017_b8ec` returns them.
+  # w_qd and wn_qd of the upper joint sit on the search bounds and the upper torque and
+  # terminal weights are not identified (README). With the paper's own weights
+  # (config/mpc_paper.yaml) the head responds 50-120x less than people do.
   w_q: [3.641e+5, 3.641e+5, 3.641e+5, 9.5e+4, 9.5e+4, 9.5e+4]     # 1/rad^2
   w_qd: [922.4, 922.4, 922.4, 0.46, 0.46, 0.46]                   # s^2/rad^2
   w_tau: [946.5, 946.5, 946.5, 12.63, 12.63, 12.63]               # 1/(N m)^2

@@ -149,18 +149,23 @@ def test_report_published_only_writes_table_and_figure(tmp_path, capsys):
 
 def test_report_compares_bodies_in_one_figure_and_table(tmp_path):
     # issue 14: the default (C0/C1) body and the two-rod body of the paper's text, side by
-    # side on the readings; a body with an unstable loop is listed as such, not dropped
+    # side on the readings, the two-rod body with its own fitted weights (BODY:WEIGHTS) and
+    # with the default weights, which do not stabilise it: listed as unstable, not dropped
     from headneck_common.resources import config_path
-    bodies = [config_path('body_50th_male.yaml'), config_path('body_two_rod.yaml')]
-    args = ['--published', 'happee2017_b8ec', '--out', str(tmp_path)]
-    for b in bodies:
-        args += ['--body', str(b)]
+    default, two_rod = config_path('body_50th_male.yaml'), config_path('body_two_rod.yaml')
+    own = config_path('mpc_two_rod_fit.yaml', 'headneck_mpc')
+    args = ['--published', 'happee2017_b8ec', '--out', str(tmp_path), '--body', str(default),
+            '--body', f'{two_rod}:{own}', '--body', str(two_rod)]
     assert report_main(args) == 0
     md = (tmp_path / 'published.md').read_text()
-    for b in bodies:
-        rows = [line for line in md.splitlines() if line.startswith(f'| {b.stem} |')]
-        assert rows, (b.stem, md)
-        assert all('unstable' in r for r in rows) or len(rows) >= 8, rows
+    rows = {label: [line for line in md.splitlines() if line.startswith(f'| {label} |')]
+            for label in ('body_50th_male', 'body_two_rod (mpc_two_rod_fit)', 'body_two_rod')}
+    for label in ('body_50th_male', 'body_two_rod (mpc_two_rod_fit)'):
+        assert len(rows[label]) >= 16 and not any('unstable' in r for r in rows[label])
+        pitch = [r for r in rows[label] if '| pitch | 0.3* |' in r]
+        ratio = float(pitch[0].split('|')[7])
+        assert 1 / 1.7 < ratio < 1.7, pitch          # both respond like the readings
+    assert len(rows['body_two_rod']) == 1 and 'unstable' in rows['body_two_rod'][0]
     assert (tmp_path / 'published.png').stat().st_size > 10_000
 
 
