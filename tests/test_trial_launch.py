@@ -129,7 +129,19 @@ def test_recorder_killed_mid_trial(tmp_path, trial_launcher):
     assert launch.wait_line('running', 60), launch.text
     pids = launch.children(NODE_MODULES)
     assert set(pids) == set(NODE_MODULES), pids
-    time.sleep(1.5)   # the bag's first chunks are flushed (flush_period 1 s)
+    # wait until the recorder has flushed a chunk holding the plant start and tick states
+    # (flush_period 1 s; read like a killed bag, up to its last complete record)
+    deadline = time.monotonic() + 60.0
+    while True:
+        try:
+            seen = {m.topic for m in bag.read_messages(
+                d, ['/headneck/plant_start', '/headneck/joint_states'])}
+        except bag.BagError:
+            seen = set()
+        if len(seen) == 2:
+            break
+        assert time.monotonic() < deadline, launch.text
+        time.sleep(0.1)
     assert '[trial] summary' not in launch.text, launch.text   # still running
     os.kill(pids['headneck_bag.recorder_node'], signal.SIGKILL)
     code = launch.wait(120)

@@ -38,7 +38,9 @@ import numpy as np
 from scipy import signal
 
 from headneck_common.csvio import read_table
-from headneck_common.conventions import HEAD_SIGNALS, HEAD_UNITS
+from headneck_common.conventions import (
+    HEAD_POSE_TOPIC, HEAD_SIGNALS, HEAD_TWIST_TOPIC, HEAD_UNITS, JOINT_STATES_TOPIC,
+    PERTURBATION_TOPIC)
 from headneck_common.user_input import UserInputError
 
 D_COLUMNS: Tuple[str, ...] = ('trunk_ax', 'trunk_ay', 'trunk_az', 'trunk_alpha_x',
@@ -232,8 +234,8 @@ def resample(trial: Trial, rate: float = DEFAULT_RATE) -> Trial:
 
 # -- MCAP bags recorded by this stack ----------------------------------------------------------
 
-BAG_TOPICS = {'accel': '/trunk/accel', 'pose': '/headneck/head_pose',
-              'twist': '/headneck/head_twist', 'joints': '/headneck/joint_states'}
+BAG_TOPICS = {'accel': PERTURBATION_TOPIC, 'pose': HEAD_POSE_TOPIC, 'twist': HEAD_TWIST_TOPIC,
+              'joints': JOINT_STATES_TOPIC}
 """Default topic names (interfaces.md)."""
 
 

@@ -40,7 +40,9 @@ import numpy as np
 from headneck_analysis import sickness as sk
 from headneck_common.csvio import read_table
 from headneck_common.bag_reader import mcap_files, read_decoded
-from headneck_common.conventions import HEAD_IMU_TOPIC, TRUNK_IMU_TOPIC
+from headneck_common.conventions import (
+    HEAD_IMU_TOPIC, JOINT_STATES_TOPIC, ODOM_TOPIC, PERTURBATION_TOPIC, TORQUE_CMD_TOPIC,
+    TRUNK_IMU_TOPIC)
 from headneck_common.user_input import run_cli, UserInputError
 
 CSV_COLUMNS: Tuple[str, ...] = ('t', 'fx', 'fy', 'fz', 'wx', 'wy', 'wz')
@@ -48,8 +50,8 @@ CSV_COLUMNS: Tuple[str, ...] = ('t', 'fx', 'fy', 'fz', 'wx', 'wy', 'wz')
 UNIFORM_TOL = 1e-3
 """Allowed relative deviation of a sample interval from the median, and of the input
 interval from the model step for sample-by-sample use (as headneck_analysis.experiment)."""
-STATE_TOPICS = {'joints': '/headneck/joint_states', 'odom': '/trunk/odom',
-                'accel': '/trunk/accel', 'cmd': '/headneck/torque_cmd'}
+STATE_TOPICS = {'joints': JOINT_STATES_TOPIC, 'odom': ODOM_TOPIC, 'accel': PERTURBATION_TOPIC,
+                'cmd': TORQUE_CMD_TOPIC}
 """Topics used to compute the IMUs from a bag without IMU topics (interfaces.md)."""
 
 

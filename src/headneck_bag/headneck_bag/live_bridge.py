@@ -41,6 +41,7 @@ import threading
 from typing import Callable, Deque, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 from headneck_bag import bag
+from headneck_common.conventions import HEAD_POSE_TOPIC, ODOM_TOPIC
 
 DEFAULT_HOST = '127.0.0.1'
 DEFAULT_PORT = 8765
@@ -51,8 +52,6 @@ SUBPROTOCOL = 'foxglove.sdk.v1'
 MESSAGE_ENCODING = 'cdr'
 SCHEMA_ENCODING = 'ros2msg'
 
-ODOM_TOPIC = '/trunk/odom'
-HEAD_POSE_TOPIC = '/headneck/head_pose'
 TF_TOPIC = '/tf'
 TF_TYPE = 'tf2_msgs/msg/TFMessage'
 TF_ROOT_DEFINITION = 'geometry_msgs/TransformStamped[] transforms\n'

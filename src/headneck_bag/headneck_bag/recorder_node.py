@@ -1,6 +1,7 @@
 """Recorder node: raw (CDR) subscriptions to the selected topics, written to a rosbag2 MCAP bag.
 
-Wiring only; the bag format lives in :mod:`headneck_bag.bag`. Subscription callbacks store the
+Wiring only; the bag format lives in :mod:`headneck_bag.bag`, the parameters and known topics
+in :mod:`headneck_bag.recorder_parameters`. Subscription callbacks store the
 received bytes with their receive time; a timer writes them to the bag, another flushes the open
 chunk every ``flush_period`` s (what survives a SIGKILL), a third publishes /diagnostics
 (messages, bytes, drops and matched publishers per topic). On SIGINT/SIGTERM the queue is
@@ -38,50 +39,15 @@ from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
+from rclpy.qos import QoSProfile
 
 from std_msgs.msg import Header
 
 from headneck_bag import bag
+from headneck_bag.recorder_parameters import check_parameters, KNOWN_TYPES, PARAMETERS
+from headneck_common.conventions import DIAGNOSTICS_TOPIC
 from headneck_common.node import (
-    declare_executor, DIAGNOSTICS_QOS, run_closing_node)
-
-KNOWN_TYPES = {
-    '/trunk/accel': 'geometry_msgs/msg/AccelStamped',
-    '/headneck/joint_states': 'sensor_msgs/msg/JointState',
-    '/trunk/odom': 'nav_msgs/msg/Odometry',
-    '/headneck/torque_cmd': 'sensor_msgs/msg/JointState',
-    '/headneck/head_pose': 'geometry_msgs/msg/PoseStamped',
-    '/headneck/head_twist': 'geometry_msgs/msg/TwistStamped',
-    '/headneck/markers': 'visualization_msgs/msg/MarkerArray',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/clock': 'rosgraph_msgs/msg/Clock',
-    '/headneck/plant_start': 'std_msgs/msg/Header',
-    '/headneck/tick_status': 'std_msgs/msg/Header',
-    '/headneck/head_imu': 'sensor_msgs/msg/Imu',
-    '/trunk/imu': 'sensor_msgs/msg/Imu',
-    '/headneck/sickness': 'diagnostic_msgs/msg/DiagnosticArray',
-}
-"""Types of the docs/interfaces.md topics: the recorder subscribes to these before any
-publisher exists (no first tick missed); other topics get their type from the graph."""
-DEFAULT_TOPICS = list(KNOWN_TYPES)
-"""Every topic of docs/interfaces.md."""
-
-RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-"""Recording: reliable so nothing is lost; depth 1000 = 5 s of a 200 Hz topic of slack for the
-write timer (our choice); volatile matches the data publishers (docs/interfaces.md QoS)."""
-
-READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-"""Recorder ready (one message): latched like /headneck/plant_start, so a plant or launcher
-that matches later still gets it."""
-
-DEFAULT_READY_TOPIC = '/headneck/recorder_ready'
+    declare_node_parameters, DIAGNOSTICS_QOS, run_closing_node, SAMPLES_QOS, START_QOS)
 
 
 @dataclass
@@ -118,27 +84,14 @@ class RecorderNode(Node):
 
     def __init__(self) -> None:
         super().__init__('recorder')
-        p = self._params()
-        self.executor_kind = declare_executor(self)
+        p = check_parameters(declare_node_parameters(self, PARAMETERS))
+        self.executor_kind = p['executor_kind']
         self.sequence_gaps = self.executor_kind != 'events'
         """Count publication-sequence gaps (needs the message info: ``single`` only)."""
         self.output: str = p['output']
-        if not self.output:
-            raise ValueError('parameter output: the bag directory is required')
         topics: List[str] = p['topics']
         types: List[str] = p['types']
-        if types and len(types) != len(topics):
-            raise ValueError(f'parameter types: {len(types)} entries for {len(topics)} topics '
-                             '(give one per topic, "" to discover from the graph)')
-        types = types or [''] * len(topics)
-        for name in topics:
-            if not name.startswith('/'):
-                raise ValueError(f'parameter topics: {name!r} is not an absolute topic name')
         self.ready_topics: List[str] = p['ready_topics']
-        for name in self.ready_topics:
-            if name not in topics:
-                raise ValueError(f'parameter ready_topics: {name!r} is not one of the recorded '
-                                 f'topics {topics}')
         self.writer = bag.BagWriter(self.output, chunk_bytes=p['chunk_bytes'],
                                     compression=p['compression'])
         self.depth = p['depth']
@@ -151,8 +104,9 @@ class RecorderNode(Node):
         self.ready_ns: Optional[int] = None
         self._start_ns = Clock(clock_type=ClockType.STEADY_TIME).now().nanoseconds
         self.queue: Deque[Tuple[TopicState, int, bytes]] = deque()
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
-        self.pub_ready = self.create_publisher(Header, p['ready_topic'], READY_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                              DIAGNOSTICS_QOS)
+        self.pub_ready = self.create_publisher(Header, p['ready_topic'], START_QOS)
         # housekeeping on the steady clock: with use_sim_time the node clock stands still
         # until the first /clock, which the plant publishes only once we are matched
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -163,63 +117,12 @@ class RecorderNode(Node):
         self.get_logger().info(f'recording {len(topics)} topics to {self.output} '
                                f'(executor {self.executor_kind})')
 
-    def _params(self) -> dict:
-        def desc(text: str, ptype: int, lo=None, hi=None, step=None, read_only=True):
-            d = ParameterDescriptor(description=text, type=ptype, read_only=read_only)
-            if ptype == ParameterType.PARAMETER_DOUBLE and lo is not None:
-                d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi,
-                                                             step=0.0)]
-            if ptype == ParameterType.PARAMETER_INTEGER and lo is not None:
-                d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=step or 1)]
-            return d
-        S, SA = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_STRING_ARRAY
-        D, INT = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
-        spec = {
-            'output': ('', desc('bag directory to create (rosbag2 layout)', S)),
-            'topics': (list(DEFAULT_TOPICS), desc('absolute topic names to record', SA)),
-            'types': ([''], desc(
-                'pkg/msg/Type per topic, or [""]: the docs/interfaces.md type for known '
-                'topics, "" = take it from the graph once a publisher exists', SA)),
-            'chunk_bytes': (4 * 1024 * 1024, desc(
-                'a chunk is written when it exceeds this many bytes (our choice: a cap; '
-                'flush_period normally closes chunks first)', INT, 1024, 1 << 30)),
-            'flush_period': (1.0, desc(
-                'close the open chunk every this many s: the data lost on a kill (s)', D,
-                0.01, 60.0)),
-            'compression': ('none', desc('chunk compression: none | lz4', S)),
-            'depth': (RECORD_QOS.depth, desc('subscription queue depth (messages)', INT, 10,
-                                             100000)),
-            'write_period': (0.05, desc('period of the bag write timer (s); our choice',
-                                        D, 0.001, 1.0)),
-            'diagnostics_period': (1.0, desc('period of /diagnostics (s), 1 Hz as the '
-                                             'contract says', D, 0.1, 60.0)),
-            'discovery_period': (0.2, desc('period of the graph query for topics of unknown '
-                                           'type and of the matched-publisher check (s); our '
-                                           'choice', D, 0.01, 10.0)),
-            'ready_topics': ([''], desc(
-                'recorded topics that must each have a matched publisher before ready_topic '
-                'is published ([""] = none: ready at once)', SA)),
-            'ready_topic': (DEFAULT_READY_TOPIC, desc(
-                'latched std_msgs/Header published once every ready_topics topic is matched',
-                S)),
-        }
-        out = {}
-        for name, (default, d) in spec.items():
-            self.declare_parameter(name, default, d)
-            out[name] = self.get_parameter(name).value
-        if out['types'] == ['']:
-            out['types'] = []
-        out['ready_topics'] = [t for t in out['ready_topics'] if t]
-        if out['compression'] not in ('none', 'lz4'):
-            raise ValueError(f'parameter compression: {out["compression"]!r} (none | lz4)')
-        return out
-
     # -- subscriptions ----------------------------------------------------------------------
     def _subscribe(self, st: TopicState, type_name: str) -> None:
         st.type = type_name
         st.stamped = bag.has_leading_stamp(type_name)
-        qos = QoSProfile(history=RECORD_QOS.history, depth=self.depth,
-                         reliability=RECORD_QOS.reliability, durability=RECORD_QOS.durability)
+        qos = QoSProfile(history=SAMPLES_QOS.history, depth=self.depth,
+                         reliability=SAMPLES_QOS.reliability, durability=SAMPLES_QOS.durability)
         events = SubscriptionEventCallbacks(message_lost=self._lost_cb(st),
                                             matched=self._matched_cb(st))
         st.subscription = self.create_subscription(

@@ -21,12 +21,14 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from headneck_common.bag_reader import read_decoded
-from headneck_common.conventions import TICK_STATUS_TOPIC
+from headneck_common.conventions import (
+    DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, PERTURBATION_TOPIC, PLANT_START_TOPIC,
+    TICK_STATUS_TOPIC, TORQUE_CMD_TOPIC)
 
-TICK_TOPICS = ('/headneck/joint_states', '/headneck/torque_cmd', '/trunk/accel')
+TICK_TOPICS = (JOINT_STATES_TOPIC, TORQUE_CMD_TOPIC, PERTURBATION_TOPIC)
 """Per-tick topics the summary counts from t0: states, commands, perturbations."""
-START_TOPIC = '/headneck/plant_start'
-DIAGNOSTICS = '/diagnostics'
+START_TOPIC = PLANT_START_TOPIC
+DIAGNOSTICS = DIAGNOSTICS_TOPIC
 PLANT_STATUS = 'plant_node: plant'
 """Name of the plant's DiagnosticStatus (headneck_plant.plant_node)."""
 MPC_STATUS = 'headneck_mpc: controller'

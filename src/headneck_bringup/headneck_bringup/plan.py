@@ -21,13 +21,7 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 from headneck_bringup.stack import (
     LIVE, load_stack, MAX_PORT, NodeSpec, RECORDER, Stack, StackError, Wire)
-
-RECORDER_READY_TOPIC = '/headneck/recorder_ready'
-"""The recorder's latched ready message (passed to it as ``ready_topic``; the plant's
-``recorder_ready_topic`` default)."""
-START_PERMIT_TOPIC = '/headneck/start_permit'
-"""Latched std_msgs/Header the launcher publishes once every node is matched and idle: the
-plant's start trigger (its ``recorder_ready_topic`` in the shipped stack)."""
+from headneck_common.conventions import RECORDER_READY_TOPIC, START_PERMIT_TOPIC
 
 
 @dataclass

@@ -20,8 +20,7 @@ import time
 from typing import Dict, List, Mapping, Optional, Set, Tuple
 
 from headneck_bringup import proc_watch
-from headneck_bringup.plan import (
-    Plan, ready_topics, RECORDER_READY_TOPIC, START_PERMIT_TOPIC)
+from headneck_bringup.plan import Plan, ready_topics
 from headneck_bringup.proc_watch import (
     LOAD_PROBE, LOAD_WARN_PERIOD, LOAD_WARN_RATE, LOAD_WARN_TOP, LOAD_WARN_WINDOW)
 from headneck_bringup.processes import (
@@ -31,6 +30,8 @@ from headneck_bringup.stack import LIVE, RECORDER, Wire
 from headneck_bringup.summary import (
     diagnostic_numbers, EXIT_INTERRUPTED, EXIT_NODE_FAILED, EXIT_OK, print_summary,
     progress_line)
+from headneck_common.conventions import (
+    DIAGNOSTICS_TOPIC, RECORDER_READY_TOPIC, START_PERMIT_TOPIC)
 
 POLL_PERIOD = 0.05
 """s, our choice: main-loop period (graph checks, process checks, progress)."""
@@ -217,7 +218,7 @@ class Trial:
 
         if self.plan.mode == 'lockstep':
             node.create_subscription(Clock, '/clock', on_clock, reliable)
-        node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, reliable)
+        node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, on_diag, reliable)
         if RECORDER in self.procs or RECORDER in self.plan.commands:
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -9,9 +9,8 @@ import threading
 import pytest
 
 from headneck_mpc.background import THREAD_NAME
-from headneck_bringup.plan import (
-    make_plan, plan_context, RECORDER_READY_TOPIC, START_PERMIT_TOPIC, substitute,
-    trial_commands)
+from headneck_bringup.plan import make_plan, plan_context, substitute, trial_commands
+from headneck_common.conventions import RECORDER_READY_TOPIC, START_PERMIT_TOPIC
 from headneck_bringup.processes import (
     apply_fifo, apply_scheduling, apply_thread_cpus, fifo_refusal, thread_priority)
 from headneck_bringup.stack import load_stack, RECORDER, Scheduling, StackError

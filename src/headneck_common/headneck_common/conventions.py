@@ -118,6 +118,9 @@ PLANT_START_TOPIC = '/headneck/plant_start'
 """std_msgs/Header, plant -> player, latched: stamp = the plant's tick 0."""
 RECORDER_READY_TOPIC = '/headneck/recorder_ready'
 """std_msgs/Header, recorder -> plant, latched: every recorded per-tick topic is matched."""
+START_PERMIT_TOPIC = '/headneck/start_permit'
+"""std_msgs/Header, launcher -> plant, latched: every node is matched and idle (the plant's
+``recorder_ready_topic`` in the shipped stack)."""
 PREDICTION_TOPIC = '/headneck/mpc_prediction'
 """trajectory_msgs/JointTrajectory, MPC (optional): the predicted horizon, stamp t_k."""
 CLOCK_TOPIC = '/clock'

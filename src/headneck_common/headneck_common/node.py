@@ -65,8 +65,9 @@ SAMPLES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
 """Readers that must see every sample of a per-tick topic while running at low priority off
-the tick CPU (the sickness node's IMU readers): reliable, 1000 deep (5 s of 200 Hz ticks of
-slack, as the recorder's), volatile like the writers (PUBLISHER_QOS)."""
+the tick CPU (the recorder's subscriptions, whose depth is its ``depth`` parameter, and the
+sickness node's IMU readers): reliable so nothing is lost, 1000 deep (5 s of 200 Hz ticks of
+slack for a write timer, our choice), volatile like the writers (PUBLISHER_QOS)."""
 
 
 def parameter_descriptor(description: str, ptype: int, read_only: bool = True,
@@ -86,7 +87,8 @@ def parameter_descriptor(description: str, ptype: int, read_only: bool = True,
 PARAMETER_KINDS: Dict[str, int] = {
     'string': ParameterType.PARAMETER_STRING, 'double': ParameterType.PARAMETER_DOUBLE,
     'integer': ParameterType.PARAMETER_INTEGER, 'bool': ParameterType.PARAMETER_BOOL,
-    'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY}
+    'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
+    'string_array': ParameterType.PARAMETER_STRING_ARRAY}
 """``ParameterSpec.kind`` -> rcl_interfaces ParameterType."""
 
 

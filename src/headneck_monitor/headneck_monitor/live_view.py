@@ -35,12 +35,12 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rcl_interfaces.msg import ParameterType
 
 from headneck_bag import bag, live_bridge
-from headneck_bag.recorder_node import DEFAULT_TOPICS, KNOWN_TYPES
+from headneck_bag.recorder_parameters import DEFAULT_TOPICS, KNOWN_TYPES
+from headneck_common.conventions import DIAGNOSTICS_TOPIC
 from headneck_common.node import (
-    declare_executor, DIAGNOSTICS_QOS, parameter_descriptor, run_closing_node)
+    declare_node_parameters, DIAGNOSTICS_QOS, ParameterSpec, run_closing_node)
 
 LIVE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                       reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -49,16 +49,42 @@ LIVE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
 = 0.25 s of a 200 Hz topic (our choice), volatile (a viewer wants what happens now)."""
 STATUS_NAME = 'live_view'
 
+PARAMETERS = (
+    ParameterSpec('host', live_bridge.DEFAULT_HOST, 'address the WebSocket server binds to '
+                  '(127.0.0.1: this machine only)', 'string'),
+    ParameterSpec('port', live_bridge.DEFAULT_PORT, 'TCP port of the WebSocket server (0 = any '
+                  'free port)', 'integer', imin=0, imax=live_bridge.MAX_PORT),
+    ParameterSpec('topics', list(DEFAULT_TOPICS), 'absolute topic names to serve',
+                  'string_array'),
+    ParameterSpec('types', [''], 'pkg/msg/Type per topic, or [""]: the docs/interfaces.md type '
+                  'for known topics, "" = from the graph once a publisher exists', 'string_array'),
+    ParameterSpec('tf', True, 'serve /tf (tf2_msgs/TFMessage) from /trunk/odom and '
+                  '/headneck/head_pose', 'bool'),
+    ParameterSpec('queue', live_bridge.DEFAULT_QUEUE, 'hand-over queue entries (full: the '
+                  'oldest is dropped and counted)', 'integer', imin=1, imax=1_000_000),
+    ParameterSpec('backlog', live_bridge.DEFAULT_BACKLOG, 'messages buffered per client before '
+                  'its oldest are dropped (SDK)', 'integer', imin=1, imax=1_000_000),
+    ParameterSpec('depth', LIVE_QOS.depth, 'subscription queue depth (messages)', 'integer',
+                  imin=1, imax=100000),
+    ParameterSpec('forward_period', 0.01, 'period of the timer handing the queue to the server '
+                  '(s); our choice', 'double', fmin=0.001, fmax=60.0),
+    ParameterSpec('diagnostics_period', 1.0, 'period of /diagnostics (s), 1 Hz as the contract '
+                  'says', 'double', fmin=0.001, fmax=60.0),
+    ParameterSpec('discovery_period', 0.5, 'period of the graph query for topics of unknown '
+                  'type (s); our choice', 'double', fmin=0.001, fmax=60.0),
+)
+"""The live view's read-only parameters (units in the descriptions)."""
+
 
 class LiveViewNode(Node):
     """Serve the topics of parameter ``topics`` on a Foxglove WebSocket server."""
 
     def __init__(self) -> None:
         super().__init__('live_view')
-        self.executor_kind = declare_executor(self)
-        p = self._params()
+        p = declare_node_parameters(self, PARAMETERS)
+        self.executor_kind = p['executor_kind']
         topics: List[str] = p['topics']
-        types: List[str] = p['types']
+        types: List[str] = [] if list(p['types']) == [''] else list(p['types'])
         if types and len(types) != len(topics):
             raise ValueError(f'parameter types: {len(types)} entries for {len(topics)} topics '
                              '(give one per topic, "" to discover from the graph)')
@@ -81,7 +107,8 @@ class LiveViewNode(Node):
                 self._subscribe(name, given)
             else:
                 self.pending[name] = None
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                              DIAGNOSTICS_QOS)
         # housekeeping on the steady clock (with sim time the node clock waits for /clock)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(p['forward_period'], self._forward, clock=steady)
@@ -90,52 +117,6 @@ class LiveViewNode(Node):
             self.create_timer(p['discovery_period'], self._discover, clock=steady)
         print(f'[live_view] serving {len(topics)} topics at {self.server.url} '
               f'(Foxglove: Open connection > Foxglove WebSocket)', flush=True)
-
-    def _params(self) -> dict:
-        S, SA = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_STRING_ARRAY
-        D, INT = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
-        B = ParameterType.PARAMETER_BOOL
-
-        def ranged(text: str, lo: int, hi: int):
-            return parameter_descriptor(text, INT, imin=lo, imax=hi)
-
-        def seconds(text: str):
-            return parameter_descriptor(text, D, fmin=0.001, fmax=60.0)
-        spec = {
-            'host': (live_bridge.DEFAULT_HOST, parameter_descriptor(
-                'address the WebSocket server binds to (127.0.0.1: this machine only)', S)),
-            'port': (live_bridge.DEFAULT_PORT, ranged(
-                'TCP port of the WebSocket server (0 = any free port)', 0,
-                live_bridge.MAX_PORT)),
-            'topics': (list(DEFAULT_TOPICS), parameter_descriptor(
-                'absolute topic names to serve', SA)),
-            'types': ([''], parameter_descriptor(
-                'pkg/msg/Type per topic, or [""]: the docs/interfaces.md type for known '
-                'topics, "" = from the graph once a publisher exists', SA)),
-            'tf': (True, parameter_descriptor(
-                'serve /tf (tf2_msgs/TFMessage) from /trunk/odom and /headneck/head_pose', B)),
-            'queue': (live_bridge.DEFAULT_QUEUE, ranged(
-                'hand-over queue entries (full: the oldest is dropped and counted)', 1,
-                1_000_000)),
-            'backlog': (live_bridge.DEFAULT_BACKLOG, ranged(
-                'messages buffered per client before its oldest are dropped (SDK)', 1,
-                1_000_000)),
-            'depth': (LIVE_QOS.depth, ranged('subscription queue depth (messages)', 1,
-                                             100000)),
-            'forward_period': (0.01, seconds(
-                'period of the timer handing the queue to the server (s); our choice')),
-            'diagnostics_period': (1.0, seconds(
-                'period of /diagnostics (s), 1 Hz as the contract says')),
-            'discovery_period': (0.5, seconds(
-                'period of the graph query for topics of unknown type (s); our choice')),
-        }
-        out = {}
-        for name, (default, d) in spec.items():
-            self.declare_parameter(name, default, d)
-            out[name] = self.get_parameter(name).value
-        if out['types'] == ['']:
-            out['types'] = []
-        return out
 
     def _subscribe(self, name: str, type_name: str) -> None:
         full = bag.full_type(type_name)

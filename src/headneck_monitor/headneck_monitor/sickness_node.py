@@ -41,7 +41,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
-from headneck_common.conventions import HEAD_IMU_TOPIC, SICKNESS_TOPIC, TRUNK_IMU_TOPIC
+from headneck_common.conventions import (
+    DIAGNOSTICS_TOPIC, HEAD_IMU_TOPIC, SICKNESS_TOPIC, TRUNK_IMU_TOPIC)
 from headneck_common.messages import (
     diagnostic_array, diagnostic_status, imu_from_cdr, level_for, MessageError, ns_to_stamp)
 from headneck_common.node import (
@@ -92,7 +93,7 @@ class SicknessNode(Node):
                                      SAMPLES_QOS, raw=True)
         self.pub_sickness = self.create_publisher(DiagnosticArray, self.sickness_topic,
                                                   DIAGNOSTICS_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self.create_timer(1.0 / self.publish_rate, self._on_timer, clock=self.steady)
         self.create_timer(1.0 / self.diagnostics_rate, self._on_diagnostics, clock=self.steady)
         self.get_logger().info(

@@ -46,7 +46,7 @@ PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 # The probe checks every tick arrives: a real-time plant catching up after a stall publishes
 # up to CATCH_UP_MAX states at once, so a 10-deep reader queue (DATA_QOS) can overflow while
 # this single-threaded test executor is busy. Readers that need every sample keep a deep
-# history, as the recorder does (RECORD_QOS).
+# history, as the recorder does (SAMPLES_QOS).
 """s: process start (imports, cached C library) plus DDS discovery; generous for 2 busy cores."""
 Q0 = [0.05, 0.01, 0.0, -0.03, 0.0, 0.0]
 PD_K = np.array([30.0, 30.0, 3.0, 20.0, 20.0, 2.0])
