@@ -24,12 +24,13 @@ mpc:
   w_qd: [922.4, 922.4, 922.4, 0.46, 0.46, 0.46]                   # s^2/rad^2
   w_tau: [946.5, 946.5, 946.5, 12.63, 12.63, 12.63]               # 1/(N m)^2
   w_head_pitch_world: 0.0          # 1/rad^2, optional head-in-space output, off (ours)
-  # LSQ torque reference (ours): gravity = the static torque holding q = 0 against gravity in
-  # the current trunk orientation (trunk not accelerating), computed in the preparation. The
-  # head CoM is anterior of both joints (Mortensen 2014: 16.4 mm), so upright needs ~-0.62 N m
-  # of pitch torque; with the paper's literal r = 0 (zero) the head sags slowly (poles near
-  # -0.1 1/s, 0.02-0.03 rad in a 0.5 m/s^2 trial, against ~3e-3 rad of response with the paper's weights). The paper's
-  # Fig. 1 geometry is unpublished, so its r = 0 may have meant a CoM above the joints.
+  # LSQ torque reference (ours): gravity = the static torque holding q = 0 against gravity in the
+  # current trunk orientation (trunk not accelerating), computed in the preparation. The head CoM
+  # is anterior of both joints (Mortensen 2014: 16.4 mm), so upright needs ~-0.62 N m of pitch
+  # torque; with the paper's literal r = 0 (zero) the head sags slowly (poles near -0.1 1/s,
+  # 0.02-0.03 rad in a 0.5 m/s^2 trial, against ~3e-3 rad of response with the paper's weights).
+  # The paper's Fig. 1 geometry is unpublished, so its r = 0 may have meant a CoM above the
+  # joints.
   torque_reference: gravity
   # Terminal LSQ weights (the paper publishes none; fitted with the stage weights above)
   wn_q: [7.0, 7.0, 7.0, 9.712, 9.712, 9.712]
@@ -56,7 +57,7 @@ mpc:
                                    #   when a bound would bind; hpipm: always the full QP
   qp_iter_max: 30                  # HPIPM iterations per QP
   qp_tol: 1.0e-6                   # HPIPM residual tolerances (stat, eq, ineq, comp), absolute
-  qp_mu0: 1.0e+4                   # HPIPM initial barrier (cost scale of the weights: 3 iterations)
+  qp_mu0: 1.0e+4                   # HPIPM initial barrier (weights' cost scale: 3 iterations)
   feedback_budget_ms: 4.0          # feedback longer than this -> fallback (of a 5 ms tick)
   relax_ticks: 25                  # ticks without state bounds after a failed QP
   prepare_openmp: false            # stage sensitivities in an OpenMP loop: 1.2 -> 0.7 ms

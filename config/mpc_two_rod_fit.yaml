@@ -1,15 +1,20 @@
 # MPC weights for the two-rod body of the paper's text (config/body_two_rod.yaml; issue 14), an
 # alternative to the default body and weights: written by
-#   fit --published happee2017_b8ec --body config/body_two_rod.yaml --out config/mpc_two_rod_fit.yaml
+#   fit --published happee2017_b8ec --body config/body_two_rod.yaml --out
+#       config/mpc_two_rod_fit.yaml
 # (headneck_analysis.fit_published; the paper's weights and the default body's do not stabilise
 # this body). Use together with the body: mpc_node -p config_file:=<this file> (body_file below)
 # and the plant's body_file: body_two_rod.yaml; report --body config/body_two_rod.yaml:<this file>.
 # Every other setting is config/mpc.yaml's.
 # headneck fit --published result
-# fitted to the published readings happee2017_b8ec_pitch, happee2017_b8ec_x_global, happee2017_b8ec_x_rh (linearized loop, bounds inactive; head pitch and X_RH)
-# body: config/body_two_rod.yaml; MPC settings: mpc.yaml (dt 0.005, horizon 25, torque reference gravity)
-# cost 1.196 (per start: {"paper": 1200.0, "start": 1200.0, "global": 1.1957134407257226}), 6619 evaluations, 26.1 s
-# weights at the search bounds (not identified): q_lower_pitch, qd_upper_pitch, terminal_qd_upper_pitch
+# fitted to the published readings happee2017_b8ec_pitch, happee2017_b8ec_x_rh (linearized loop,
+#     bounds inactive; head pitch and X_RH)
+# body: config/body_two_rod.yaml; MPC settings: mpc.yaml (dt 0.005, horizon 25, torque reference
+#     gravity)
+# cost 1.196 (per start: {"paper": 1200.0, "start": 1200.0, "global": 1.1957134407257226}), 6619
+#     evaluations, 26.1 s
+# weights at the search bounds (not identified): q_lower_pitch, qd_upper_pitch,
+#     terminal_qd_upper_pitch
 # gain model/published per point (signal f Hz: ratio, phase model-published deg):
 #   pitch 0.306: 1.01, -43
 #   pitch 0.778: 1.39, -16

@@ -228,7 +228,8 @@ def run(readings: Sequence[PublishedFrf], out: Path, mpc_config: Optional[Path] 
     model = LinearModel(dyn, mpc.dt, mpc.substeps)
     res = fit_published(readings, model, mpc.horizon, mpc.torque_reference,
                         weights_from_settings(mpc), settings)
-    lines = [f'fitted to the published readings {", ".join(r.name for r in readings)} '
+    used = [r.name for r in readings if set(r.model_signals) & set(FIT_SIGNALS)]
+    lines = [f'fitted to the published readings {", ".join(used)} '
              f'(linearized loop, bounds inactive; head pitch and X_RH)',
              f'body: {body or mpc.body_file}; MPC settings: {mpc_config or "mpc.yaml"} (dt '
              f'{mpc.dt}, horizon {mpc.horizon}, torque reference {mpc.torque_reference})',
@@ -244,7 +245,7 @@ def run(readings: Sequence[PublishedFrf], out: Path, mpc_config: Optional[Path] 
     write_weights_yaml(res.weights, out, 'headneck fit --published result\n' + '\n'.join(lines))
     summary = out.with_suffix('.fit.json')
     summary.write_text(json.dumps({
-        'readings': [r.name for r in readings], 'body': str(body or mpc.body_file),
+        'readings': used, 'body': str(body or mpc.body_file),
         'weights': {k: v for k, v in res.weights.as_dict().items()}, 'cost': res.cost,
         'start_costs': res.start_costs, 'at_bounds': res.at_bounds, 'rows': res.rows,
         'evaluations': res.evaluations, 'seconds': res.seconds,

@@ -7,6 +7,7 @@ so ``headneck_mpc.ocp.load_mpc_settings`` reads it and it can be merged into con
 
 from dataclasses import replace
 from pathlib import Path
+import textwrap
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 
 import numpy as np
@@ -87,7 +88,8 @@ def write_weights_yaml(weights: MpcWeights, path: Union[str, Path], comment: str
     """Write ``weights`` as an ``mpc:`` weights section (header lines from ``comment``),
     followed by the MpcSettings fields in ``extra`` (e.g. :func:`data_bounds`)."""
     path = Path(path)
-    head = ''.join(f'# {line}\n' for line in comment.splitlines())
+    head = ''.join(f'# {part}\n' for line in comment.splitlines()
+                   for part in textwrap.wrap(line, 96, subsequent_indent='    ') or [''])
     section: Dict[str, Any] = dict(weight_fields(weights))
     section.update(extra or {})
     body = yaml.safe_dump({'mpc': section}, default_flow_style=None, sort_keys=False)
