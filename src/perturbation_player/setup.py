@@ -1,35 +1,3 @@
-from glob import glob
-import os
+from setuptools import setup
 
-from setuptools import find_packages, setup
-
-package_name = 'perturbation_player'
-# The workspace keeps all YAML in its top-level config/ directory; each package installs the
-# files it owns into share/<package>/config.
-config_dir = os.path.join('..', '..', 'config')
-
-setup(
-    name=package_name,
-    version='0.1.0',
-    packages=find_packages(exclude=['test']),
-    data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob(os.path.join(config_dir, 'player.yaml'))),
-        # Profiles keep their subdirectory: signals.load_profile looks in config/profiles.
-        ('share/' + package_name + '/config/profiles',
-         glob(os.path.join(config_dir, 'profiles', '*.yaml'))),
-    ],
-    install_requires=['setuptools'],
-    zip_safe=True,
-    maintainer='headneck maintainers',
-    maintainer_email='headneck-maintainers@example.com',
-    description='Trunk perturbation signals and the player node.',
-    license='Apache-2.0',
-    tests_require=['pytest'],
-    entry_points={
-        'console_scripts': [
-            'player_node = perturbation_player.player_node:main',
-        ],
-    },
-)
+setup()
