@@ -43,24 +43,10 @@ components:
 
 
 def _msgdef(pkg_type: str) -> str:
-    """ROS 2 message definition text of pkg_type with its nested types (as in a bag)."""
-    import ament_index_python.packages as ai
-    from pathlib import Path
-    pkg, name = pkg_type.split('/')
-    root = Path(ai.get_package_share_directory(pkg)) / 'msg' / f'{name}.msg'
-    text = root.read_text()
-    deps = {'geometry_msgs/AccelStamped': ['std_msgs/Header', 'builtin_interfaces/Time',
-                                           'geometry_msgs/Accel', 'geometry_msgs/Vector3'],
-            'geometry_msgs/PoseStamped': ['std_msgs/Header', 'builtin_interfaces/Time',
-                                          'geometry_msgs/Pose', 'geometry_msgs/Point',
-                                          'geometry_msgs/Quaternion'],
-            'geometry_msgs/TwistStamped': ['std_msgs/Header', 'builtin_interfaces/Time',
-                                           'geometry_msgs/Twist', 'geometry_msgs/Vector3']}
-    for dep in deps[pkg_type]:
-        p, n = dep.split('/')
-        body = (Path(ai.get_package_share_directory(p)) / 'msg' / f'{n}.msg').read_text()
-        text += '\n' + '=' * 80 + f'\nMSG: {dep}\n' + body
-    return text
+    """ROS 2 message definition text of pkg_type with its nested types, as rosbag2 writes it
+    into a bag's schema (the recorder's function, headneck_bag.bag)."""
+    from headneck_bag.bag import message_definition
+    return message_definition(pkg_type)
 
 
 def _write_bag(path, res, dyn):
