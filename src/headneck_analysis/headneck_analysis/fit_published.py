@@ -28,8 +28,7 @@ import numpy as np
 from scipy import optimize
 
 from headneck_analysis.linearized import LinearModel, MpcWeights, PAPER_WEIGHTS
-from headneck_analysis.linear_loop import closed_loop
-from headneck_analysis.published import PublishedFrf
+from headneck_analysis.published import linear_frf, PublishedFrf, PublishedFrfError
 from headneck_common.conventions import HEAD_SIGNALS, JOINT_NAMES
 
 FREE: Tuple[str, ...] = (
@@ -133,12 +132,13 @@ class PublishedObjective:
         self.evaluations = 0
 
     def model_frf(self, weights: MpcWeights) -> Optional[np.ndarray]:
-        """(len(freqs), signals) first-order FRF, or None for an unstable loop."""
-        cl = closed_loop(self.model, weights, self.horizon, self.torque_reference, order=1)
-        idx = cl.reachable([0])
-        if np.max(np.abs(np.linalg.eigvals(cl.a[np.ix_(idx, idx)]))) >= 1.0:
+        """(len(freqs), signals) first-order FRF (published.linear_frf), or None for an
+        unstable loop."""
+        try:
+            return linear_frf(self.model, weights, self.horizon, self.torque_reference,
+                              self.freqs)
+        except PublishedFrfError:
             return None
-        return cl.frf(self.freqs, 0)
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
         self.evaluations += 1

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import math
 import os
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -285,7 +285,6 @@ def model_frf(freqs: Sequence[float], mpc_config: Optional[Path] = None,
         PublishedFrfError: the closed loop is unstable (no FRF).
     """
     from headneck_analysis.linearized import LinearModel
-    from headneck_analysis.linear_loop import closed_loop
     from headneck_analysis.mpc_adapter import default_settings, weights_from_settings
     from headneck_common.conventions import HEAD_SIGNALS
     from headneck_plant.dynamics import Dynamics
@@ -298,10 +297,23 @@ def model_frf(freqs: Sequence[float], mpc_config: Optional[Path] = None,
         dyn = prediction_dynamics(settings)
     w = weights if weights is not None else weights_from_settings(settings)
     model = LinearModel(dyn, settings.dt, settings.substeps)
-    cl = closed_loop(model, w, settings.horizon, settings.torque_reference, order=1)
+    h = linear_frf(model, w, settings.horizon, settings.torque_reference, freqs)
+    return {k: h[:, i] for i, k in enumerate(HEAD_SIGNALS)}
+
+
+def linear_frf(model: Any, weights: Any, horizon: int, torque_reference: str,
+               freqs: Sequence[float]) -> np.ndarray:
+    """(len(freqs), outputs) first-order FRF from trunk x acceleration of the linearized MPC
+    loop of ``model`` (a :class:`headneck_analysis.linearized.LinearModel`) with ``weights``;
+    columns in :data:`headneck_common.conventions.HEAD_SIGNALS` order first.
+
+    Raises:
+        PublishedFrfError: the loop is unstable on the states the input reaches.
+    """
+    from headneck_analysis.linear_loop import closed_loop
+    cl = closed_loop(model, weights, horizon, torque_reference, order=1)
     idx = cl.reachable([0])
     if np.max(np.abs(np.linalg.eigvals(cl.a[np.ix_(idx, idx)]))) >= 1.0:
         raise PublishedFrfError('model FRF: the linearized closed loop is unstable for these '
                                 'weights and body')
-    h = cl.frf(np.asarray(freqs, dtype=float), 0)
-    return {k: h[:, i] for i, k in enumerate(HEAD_SIGNALS)}
+    return cl.frf(np.asarray(freqs, dtype=float), 0)

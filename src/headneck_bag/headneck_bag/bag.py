@@ -38,8 +38,8 @@ from mcap.writer import CompressionType, Writer
 import yaml
 
 from headneck_common.bag_reader import (  # noqa: F401 (re-exported: the one bag reader)
-    _records, _scan, BagError, BagMessage, MCAP_MAGIC, mcap_files, METADATA_FILE, read_decoded,
-    read_messages, read_metadata)
+    BagError, BagMessage, MCAP_MAGIC, mcap_files, METADATA_FILE, read_decoded, read_messages,
+    read_metadata, scan_mcap)
 
 METADATA_VERSION = 9
 """rosbag2 Jazzy metadata version (docs/references.md)."""
@@ -365,7 +365,7 @@ def topics_of(directory: os.PathLike) -> List[TopicInfo]:
         return out
     out = []
     for path in mcap_files(directory):
-        schemas, channels, _, _, _ = _scan(path)
+        schemas, channels, _, _, _ = scan_mcap(path)
         for ch in channels.values():
             out.append(_topic_from_channel(ch, schemas))
     return out
@@ -395,7 +395,7 @@ def repair_bag(directory: os.PathLike, keep_original: bool = True) -> Dict[str, 
     if len(files) > 1:
         raise BagError(f'{directory}: {len(files)} .mcap files; only one-file bags are handled')
     path = files[0]
-    schemas, channels, messages, _, complete = _scan(path)
+    schemas, channels, messages, _, complete = scan_mcap(path)
     if not channels:
         raise BagError(f'{path}: no complete channel record; nothing to recover')
     topics = {cid: _topic_from_channel(ch, schemas) for cid, ch in channels.items()}

@@ -66,6 +66,20 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
 )
 
 
+def topic_types(topics: List[str], types: List[str]) -> List[str]:
+    """The ``types`` parameter one per topic ("" = the known type or from the graph) for the
+    ``topics`` parameter (every name absolute); ValueError naming the parameter. Shared by the
+    recorder and the live view."""
+    types = [] if list(types) == [''] else list(types)
+    if types and len(types) != len(topics):
+        raise ValueError(f'parameter types: {len(types)} entries for {len(topics)} topics '
+                         '(give one per topic, "" to discover from the graph)')
+    for name in topics:
+        if not name.startswith('/'):
+            raise ValueError(f'parameter topics: {name!r} is not an absolute topic name')
+    return types or [''] * len(topics)
+
+
 def check_parameters(values: Mapping[str, Any]) -> Dict[str, Any]:
     """Checks beyond the declared ranges (ValueError naming the parameter); returns the values
     with ``types`` one per topic ("" = known type or from the graph) and ``ready_topics``
@@ -74,14 +88,7 @@ def check_parameters(values: Mapping[str, Any]) -> Dict[str, Any]:
     if not out['output']:
         raise ValueError('parameter output: the bag directory is required')
     topics = list(out['topics'])
-    types = [] if list(out['types']) == [''] else list(out['types'])
-    if types and len(types) != len(topics):
-        raise ValueError(f'parameter types: {len(types)} entries for {len(topics)} topics '
-                         '(give one per topic, "" to discover from the graph)')
-    out['types'] = types or [''] * len(topics)
-    for name in topics:
-        if not name.startswith('/'):
-            raise ValueError(f'parameter topics: {name!r} is not an absolute topic name')
+    out['types'] = topic_types(topics, list(out['types']))
     out['ready_topics'] = [t for t in out['ready_topics'] if t]
     for name in out['ready_topics']:
         if name not in topics:

@@ -89,10 +89,10 @@ def mcap_files(path: os.PathLike) -> List[Path]:
     return files
 
 
-_Scan = Tuple[Dict[int, Schema], Dict[int, Channel], List[Message], List[Metadata], bool]
+Scan = Tuple[Dict[int, Schema], Dict[int, Channel], List[Message], List[Metadata], bool]
 
 
-def _scan(path: Path) -> _Scan:
+def scan_mcap(path: Path) -> Scan:
     """Stream every complete record of a (possibly truncated) MCAP file.
 
     Returns schemas, channels, messages, metadata and whether the file ended cleanly.
@@ -144,7 +144,7 @@ def _records(path: os.PathLike, topics: Optional[Sequence[str]],
                 yield from reader.iter_messages(topics=list(want) if want else None,
                                                 log_time_order=True)
                 continue
-        schemas, channels, messages, _, ended = _scan(file)
+        schemas, channels, messages, _, ended = scan_mcap(file)
         if complete and not ended:
             bag_dir = file.parent if Path(path).is_file() else Path(path)
             raise BagError(f'{file}: truncated MCAP (the recording was cut off); run '
@@ -218,7 +218,7 @@ def topic_types(path: os.PathLike) -> Dict[str, str]:
         if summary is not None:
             schemas, channels = summary.schemas, summary.channels
         else:
-            schemas, channels, _, _, _ = _scan(file)
+            schemas, channels, _, _, _ = scan_mcap(file)
         for ch in channels.values():
             schema = schemas.get(ch.schema_id)
             types[ch.topic] = schema.name if schema is not None else ''

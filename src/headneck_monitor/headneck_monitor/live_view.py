@@ -37,7 +37,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from headneck_bag import bag, live_bridge
-from headneck_bag.recorder_parameters import DEFAULT_TOPICS, KNOWN_TYPES
+from headneck_bag.recorder_parameters import DEFAULT_TOPICS, KNOWN_TYPES, topic_types
 from headneck_common.conventions import DIAGNOSTICS_TOPIC
 from headneck_common.node import (
     declare_node_parameters, DIAGNOSTICS_QOS, ParameterSpec, run_closing_node)
@@ -83,15 +83,8 @@ class LiveViewNode(Node):
         super().__init__('live_view')
         p = declare_node_parameters(self, PARAMETERS)
         self.executor_kind = p['executor_kind']
-        topics: List[str] = p['topics']
-        types: List[str] = [] if list(p['types']) == [''] else list(p['types'])
-        if types and len(types) != len(topics):
-            raise ValueError(f'parameter types: {len(types)} entries for {len(topics)} topics '
-                             '(give one per topic, "" to discover from the graph)')
-        types = types or [''] * len(topics)
-        for name in topics:
-            if not name.startswith('/'):
-                raise ValueError(f'parameter topics: {name!r} is not an absolute topic name')
+        topics: List[str] = list(p['topics'])
+        types = topic_types(topics, list(p['types']))
         self.queue = live_bridge.DropQueue(p['queue'])
         self.lost: Dict[str, int] = {}
         self.pending: Dict[str, None] = {}

@@ -220,8 +220,7 @@ class PlantNode(Node):
                                   self.steady.now().nanoseconds)
 
     def _on_watchdog(self) -> None:
-        warning = self.ticker.lockstep_watchdog(self.steady.now().nanoseconds,
-                                                self._start_ready, self.lockstep_resend_period)
+        warning = self.ticker.lockstep_watchdog(self.steady.now().nanoseconds, self._start_ready)
         if warning is not None:
             self.get_logger().warn(warning, throttle_duration_sec=5.0)
 

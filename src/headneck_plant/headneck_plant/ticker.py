@@ -184,8 +184,7 @@ class PlantTicker:
         self.sink.publish_state()
         self.check_end(steady_ns)
 
-    def lockstep_watchdog(self, steady_ns: int, ready: Callable[[], bool],
-                          resend_period_s: float) -> Optional[str]:
+    def lockstep_watchdog(self, steady_ns: int, ready: Callable[[], bool]) -> Optional[str]:
         """Lockstep watchdog callback: start once ``ready()`` (every input matched), else
         publish x_k again after the resend period without progress. Returns the warning to
         log (throttled by the caller), or None."""
@@ -205,8 +204,8 @@ class PlantTicker:
             return None
         self.counters.resends = self.watchdog.resends
         self.sink.publish_state()
-        return (f'lockstep: no u_k/d_k for tick {self.loop.k} after {resend_period_s} s, '
-                'publishing it again')
+        return (f'lockstep: no u_k/d_k for tick {self.loop.k} after '
+                f'{self.watchdog.period_ns / 1e9:g} s, publishing it again')
 
     def advance(self) -> bool:
         """One step; on a limit violation stop the run (error, diagnostics, EXIT_LIMIT)."""

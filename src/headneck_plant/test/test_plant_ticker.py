@@ -216,10 +216,10 @@ def test_policies_are_dropped_while_the_gate_waits():
 def test_lockstep_starts_when_ready_advances_on_held_inputs_and_resends():
     ticker, loop, sink = _ticker(lockstep=True)
     assert ticker.state == 'waiting'
-    assert ticker.lockstep_watchdog(0, ready=lambda: False, resend_period_s=0.5) is None
+    assert ticker.lockstep_watchdog(0, ready=lambda: False) is None
     assert not ticker.started and sink.kinds() == ['flush']
     sink.calls.clear()
-    ticker.lockstep_watchdog(1, ready=lambda: True, resend_period_s=0.5)
+    ticker.lockstep_watchdog(1, ready=lambda: True)
     assert ticker.started and ticker.state == 'running'
     assert sink.kinds() == ['flush', 'start', 'info', 'state']
     ticker.lockstep_tick(2)                    # u_0 not held yet: nothing
@@ -228,7 +228,7 @@ def test_lockstep_starts_when_ready_advances_on_held_inputs_and_resends():
     ticker.lockstep_tick(3)
     assert loop.k == 1
     sink.calls.clear()
-    assert ticker.lockstep_watchdog(int(0.4e9), lambda: True, 0.5) is None   # not yet due
-    warning = ticker.lockstep_watchdog(int(0.6e9), lambda: True, 0.5)
-    assert warning is not None and 'no u_k/d_k for tick 1' in warning
+    assert ticker.lockstep_watchdog(int(0.4e9), lambda: True) is None   # not yet due
+    warning = ticker.lockstep_watchdog(int(0.6e9), lambda: True)
+    assert warning is not None and 'no u_k/d_k for tick 1 after 0.5 s' in warning
     assert ticker.counters.resends == 1 and sink.calls[-1] == ('state', DT, False)
