@@ -248,7 +248,11 @@ def test_mpc_node_answers_the_realtime_plant(env, offline, tmp_path: Path):
     answered = [s for s in stamps if s in probe.commands]
     assert len(answered) >= 20, (len(answered), len(stamps))
     assert list(probe.commands) == sorted(probe.commands)      # arrival order = stamp order
-    assert set(probe.commands) <= set(probe.states)
+    # over the first 100 commands (the docstring): the probe's last callbacks race the
+    # shutdown, so a final command can arrive before the state it answers is taken (seen once
+    # in CI: one extra stamp, the newest)
+    window = [c for c in probe.commands if c <= last]
+    assert set(window) <= set(probe.states), sorted(set(window) - set(probe.states))
     for msg in probe.commands.values():
         assert len(msg.effort) == 6 and not msg.position and not msg.velocity
     diag = probe.diags[-1]
