@@ -23,7 +23,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from headneck_common.conventions import N_STATE
 from headneck_common.messages import ns_to_stamp, stamp_to_ns
-from headneck_common.node import DATA_QOS, DIAGNOSTICS_QOS
+from headneck_common.node import DATA_QOS, DIAGNOSTICS_QOS, SAMPLES_QOS
 from headneck_common.resources import config_path
 from headneck_common.testing import ros_args, ros_test_env, start_node, stop_process
 from headneck_plant.integrator import IntegratorSettings
@@ -81,10 +81,13 @@ class Probe:
         self.commands: Dict[int, JointState] = {}
         self.diags: List[Dict[str, str]] = []
         self.predictions: List[JointTrajectory] = []
+        # every state and command, also when this process falls behind on a loaded host: the
+        # recorder's 1000-deep readers (with DATA_QOS's 10 it lost states in CI, and the
+        # commands answering them looked like answers to states never published)
         self.node.create_subscription(JointState, '/headneck/joint_states', self._on_state,
-                                      DATA_QOS)
+                                      SAMPLES_QOS)
         self.node.create_subscription(JointState, '/headneck/torque_cmd', self._on_cmd,
-                                      DATA_QOS)
+                                      SAMPLES_QOS)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                       DIAGNOSTICS_QOS)
         self.node.create_subscription(JointTrajectory, '/headneck/mpc_prediction',

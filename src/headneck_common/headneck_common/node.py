@@ -6,7 +6,9 @@ Message packing is in :mod:`headneck_common.messages`, the in-process real-time 
 """
 
 from dataclasses import dataclass
+import signal
 import sys
+import threading
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import rclpy
@@ -15,6 +17,7 @@ from rcl_interfaces.msg import (
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from headneck_common.realtime import prepare_for_ticks, realtime_setup
 from headneck_common.user_input import EXIT_BAD_INPUT, load_yaml, one_line, UserInputError
@@ -160,7 +163,8 @@ def parameter_source(args: Optional[Sequence[str]] = None) -> str:
 
 
 def ros_init(prog: str, args: Optional[List[str]] = None) -> None:
-    """``rclpy.init(args=args)`` of node ``prog``, after checking that each ``--params-file``
+    """``rclpy.init(args=args)`` of node ``prog`` with the stop signals handled here
+    (:func:`_on_stop_signal`), after checking that each ``--params-file``
     is readable YAML holding a mapping: rcl's own parse error is a traceback (and a scalar file
     is silently ignored); this is exit 2
     (:data:`~headneck_common.user_input.EXIT_BAD_INPUT`) with one line on stderr naming the
@@ -173,19 +177,54 @@ def ros_init(prog: str, args: Optional[List[str]] = None) -> None:
         except UserInputError as exc:
             print(f'{prog}: {one_line(exc)}', file=sys.stderr, flush=True)
             raise SystemExit(EXIT_BAD_INPUT) from None
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    _STOP.clear()
+    _SPINNING.clear()
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, _on_stop_signal)
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""Signals that end a node's run (:func:`ros_init` installs :func:`_on_stop_signal`)."""
+_STOP = threading.Event()
+_SPINNING = threading.Event()
+
+
+def _on_stop_signal(signum: int, frame) -> None:
+    """The first SIGINT or SIGTERM: ask the spin loop to end (:func:`stop_requested`); rclpy
+    keeps running until the node is destroyed. A second one takes the default action
+    (KeyboardInterrupt, or the end of the process). Before the node spins (while it is built)
+    the first one raises KeyboardInterrupt at once, as Python's default handler does.
+
+    Why not rclpy's own handler: it shuts the context down from the signal while the
+    EventsExecutor goes on running the callbacks it has queued, which then publish into the
+    invalid context (``RCLError: publisher's context is invalid``) or fail inside the executor
+    (``RuntimeError: Unable to convert call argument '0'``): a node stopped with SIGINT exited
+    with code 1 and a traceback (10 of 25 stops of a 1 kHz subscriber that publishes in its
+    callback, 0 of 25 with this handler; test_stop_signal.py)."""
+    _STOP.set()
+    signal.signal(signum, signal.default_int_handler if signum == signal.SIGINT
+                  else signal.SIG_DFL)
+    if not _SPINNING.is_set():
+        raise KeyboardInterrupt   # still building the node: stop now (run_node catches it)
+
+
+def stop_requested() -> bool:
+    """A stop signal arrived since :func:`ros_init` (the spin loops end at the next turn)."""
+    return _STOP.is_set()
 
 
 def spin(node, kind: str, done: Callable[[], bool] = lambda: False) -> None:
     """The nodes' main loop: :func:`prepare_for_ticks` and :func:`realtime_setup`, then spin
-    ``node`` on one executor of ``kind`` (kept for the whole run) until rclpy shuts down or
-    ``done()`` is true."""
+    ``node`` on one executor of ``kind`` (kept for the whole run) until rclpy shuts down, a
+    stop signal arrives (:func:`stop_requested`) or ``done()`` is true."""
     prepare_for_ticks()
     for line in realtime_setup():
         node.get_logger().warning(line)
     executor = make_executor(kind)
     executor.add_node(node)
-    while rclpy.ok() and not done():
+    _SPINNING.set()
+    while rclpy.ok() and not stop_requested() and not done():
         executor.spin_once(timeout_sec=SPIN_TIMEOUT)
 
 

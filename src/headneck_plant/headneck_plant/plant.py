@@ -368,6 +368,10 @@ class PlantLoop:
         (zeros before the first; in real time a miss is counted if it is older than
         ``perturbation_max_age`` or absent).
 
+        The counters count steps made: a step refused at the limits adds to none of them, so
+        k = (steps with a fresh command) + ``deadline_misses`` and ``deadline_misses`` =
+        ``policy_ticks`` + ``held_ticks`` always hold.
+
         Raises:
             PlantLimitError: the new state leaves the limits or is non-finite (the loop keeps
                 x_k and refuses to advance again).
@@ -380,31 +384,35 @@ class PlantLoop:
         if self._tau_held is not None and self._tau_held[0] == tick:
             tau, source = self._tau_held[1], FRESH
         else:
-            self.deadline_misses += 1
             planned = None
             if not self.settings.lockstep and self.follower.policy is not None:
                 b = self._base_input(self._x, d)[0]
                 planned = self.follower.torque(tick, self._x[:N_JOINT_STATE], b)
             if planned is not None:
                 (step, tau), source = planned, POLICY
-                self.policy_ticks += 1
             else:
                 tau = self._tau_held[1] if self._tau_held is not None else np.zeros(N_Q)
                 source = HELD
-                self.held_ticks += 1
         if self._needs_perturbation():
-            if self._d_held is None or self._d_held[0] != tick:
-                self.perturbation_misses += 1
+            d_missed = self._d_held is None or self._d_held[0] != tick
         elif not self.settings.lockstep and self.settings.require_perturbation:
             max_age = int(round(self.settings.perturbation_max_age * NS_PER_S))
-            if self._d_held is None or self._d_held[0] < tick - max_age:
-                self.perturbation_misses += 1
+            d_missed = self._d_held is None or self._d_held[0] < tick - max_age
+        else:
+            d_missed = False
         x_next = self._step(self._x, tau, d)[0].copy()
         try:
             self._check(x_next, self._k)
         except PlantLimitError as exc:
-            self.failure = exc
+            self.failure = exc   # the refused step counts nowhere: k = fresh + misses stays
             raise
+        if source != FRESH:
+            self.deadline_misses += 1
+            if source == POLICY:
+                self.policy_ticks += 1
+            else:
+                self.held_ticks += 1
+        self.perturbation_misses += int(d_missed)
         self._x_last_step = self._x    # not a copy: self._x is rebound, never mutated
         self._x = x_next
         self._tau_applied = tau.copy()

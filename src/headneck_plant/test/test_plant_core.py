@@ -15,6 +15,7 @@ from headneck_plant.loop_settings import (
     COMMAND, INPUT_KINDS, PERTURBATION, PlantLimitError, PlantSettings, REJECT_REASONS,
     reorder_joints)
 from headneck_plant.plant import PlantLoop
+from headneck_plant.policy import FRESH
 from headneck_plant.stats import Histogram, LatencyStats, TickStats
 
 pytestmark = pytest.mark.unit
@@ -323,6 +324,26 @@ def test_limit_stop_names_joint_value_and_limit(body, dyn):
     assert loop.failure is err and not loop.ready()
     with pytest.raises(PlantLimitError):
         loop.advance()
+
+
+def test_counters_count_the_steps_made_up_to_a_limit_stop(body, dyn):
+    """Real time, a command on some ticks, none on others, until the head leaves its limits:
+    the refused step counts nowhere, so k = fresh + misses and misses = policy + held
+    (the trial test checks the bag's tick sources against these; seen in CI: a limit stop on
+    a missed tick counted one miss more than the steps made)."""
+    loop = realtime(body, dyn, require_perturbation=False)
+    loop.start(0, np.zeros(6))
+    tau = np.array([0.0, 0.0, 0.0, 0.05, 0.0, 0.0])      # upper pitch pushed forward a little
+    fresh = 0
+    with pytest.raises(PlantLimitError):                   # the upper pitch limit, at k = 42
+        for _ in range(1000):
+            if loop.k < 30 and loop.k % 3 == 0:            # every third of the first ticks
+                assert loop.offer_command(loop.stamp_ns(), tau) is None
+            loop.advance()
+            fresh += loop.last_source == FRESH
+    assert loop.k > 30            # the refused step was a missed one (the case seen in CI)
+    assert fresh == 10 and loop.k == fresh + loop.deadline_misses
+    assert loop.deadline_misses == loop.policy_ticks + loop.held_ticks
 
 
 def test_velocity_limit(body, dyn):

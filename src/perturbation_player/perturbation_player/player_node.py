@@ -26,7 +26,6 @@ exit with code 2 and a message naming the file and line/field.
 """
 
 from collections import deque
-import gc
 import sys
 from typing import Deque, List, Optional, Tuple
 
@@ -46,7 +45,7 @@ from headneck_common.conventions import (
 from headneck_common.messages import (
     diagnostic_array, diagnostic_status, level_for, ns_to_stamp, stamp_to_ns)
 from headneck_common.node import (
-    CLOCK_QOS, declare_node_parameters, DIAGNOSTICS_QOS, make_executor, PUBLISHER_QOS, ros_init,
+    CLOCK_QOS, declare_node_parameters, DIAGNOSTICS_QOS, PUBLISHER_QOS, ros_init, spin,
     START_QOS)
 from perturbation_player.player_parameters import check_parameters, PARAMETERS
 from perturbation_player.profiles import ProfileError
@@ -250,15 +249,7 @@ def main(args: Optional[List[str]] = None) -> int:
             print(f'perturbation_player: error: {exc}', file=sys.stderr, flush=True)
             code = 2
         if node is not None:
-            # one executor for the whole run (rclpy.spin_once(node) would add and remove the
-            # node on the global executor at every call: per-tick overhead)
-            # start-up objects out of the cyclic GC: no full collection scans them in a tick
-            # (headneck_common.realtime.prepare_for_ticks has the measurement)
-            gc.freeze()
-            executor = make_executor(node.executor_kind)
-            executor.add_node(node)
-            while rclpy.ok() and not node.done:
-                executor.spin_once(timeout_sec=0.1)
+            spin(node, node.executor_kind, done=lambda: node.done)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
