@@ -16,7 +16,8 @@ counted with ``rosbags`` (headneck_bag.trial_summary):
 - ``g``: as ``f`` with ``policy_law: plan`` (row j of the policy), the law it replaced.
 
 ``f`` and ``g`` run a copy of the stack with those parameters added (written to the work
-directory).
+directory); ``--mpc-config FILE`` runs every case with that MPC settings file (e.g.
+``config/mpc_paper.yaml``, the paper's weights, against the default fitted ones).
 
 Figures per run (units in the keys): launcher exit code, the plant's exit code and final
 state, ticks, deadline misses (count, fraction), the plant's ``policy_ticks``, ``held_ticks``
@@ -33,7 +34,7 @@ of the saved file (default bench_results/bench_load.json under the repository ro
 Usage (from the repository root, in the development shell; ~19 min with the defaults)::
 
     python benchmarks/bench_load.py [--seconds 60] [--soak-seconds 600]
-                                    [--cases a,b,c,d,e,f,g]
+                                    [--cases a,b,c,d,e,f,g] [--mpc-config FILE]
 """
 
 import os
@@ -163,22 +164,28 @@ def start_hog(cpu: int) -> subprocess.Popen:
     return p
 
 
-def stall_stack(work: Path, law: str) -> Path:
-    """A copy of the shipped stack whose MPC stalls (STALL_*) and whose plant follows the
-    policy by ``law``; ``${stack_dir}`` resolved to the shipped one."""
+def case_stack(work: Path, case: str, mpc_config: Optional[Path]) -> Path:
+    """The stack of ``case``: the shipped one, or a copy (``${stack_dir}`` resolved to the
+    shipped one) whose MPC stalls (STALL_*) and whose plant follows the policy by the case's
+    law (f, g), and whose MPC reads ``mpc_config`` (``--mpc-config``) if given."""
+    if case not in STALL_CASES and mpc_config is None:
+        return benchlib.STACK
     import yaml
     text = benchlib.STACK.read_text(encoding='utf-8').replace(
         '${stack_dir}', str(benchlib.STACK.parent))
     doc = yaml.safe_load(text)
     nodes = doc['stack']['nodes']
-    nodes['mpc'].setdefault('parameters', {}).update(
-        stall_at_tick=STALL_AFTER, stall_ticks=STALL_TICKS, stall_every=STALL_EVERY)
-    nodes['plant'].setdefault('parameters', {})['policy_law'] = law
+    mpc = nodes['mpc'].setdefault('parameters', {})
+    if mpc_config is not None:
+        mpc['config_file'] = str(mpc_config.resolve())
+    if case in STALL_CASES:
+        mpc.update(stall_at_tick=STALL_AFTER, stall_ticks=STALL_TICKS, stall_every=STALL_EVERY)
+        nodes['plant'].setdefault('parameters', {})['policy_law'] = STALL_CASES[case]
     for spec in nodes.values():
         pf = spec.get('params_file')
         if pf and not Path(pf).is_absolute() and (benchlib.STACK.parent / pf).is_file():
             spec['params_file'] = str(benchlib.STACK.parent / pf)
-    out = work / f'stack_policy_{law}.yaml'
+    out = work / f'stack_case_{case}.yaml'
     out.write_text(yaml.safe_dump(doc, sort_keys=False), encoding='utf-8')
     return out
 
@@ -206,15 +213,16 @@ def parse_launcher(text: str) -> Dict[str, Any]:
     return out
 
 
-def vaf_against_offline(bag: Path) -> Dict[str, Any]:
-    """Head-pitch and X_RH VAF (%) of the bag against the offline loop of its perturbation,
-    over the whole recorded run (the report's reference and VAF)."""
+def vaf_against_offline(bag: Path, mpc_config: Optional[Path] = None) -> Dict[str, Any]:
+    """Head-pitch and X_RH VAF (%) of the bag against the offline loop of its perturbation
+    (its MPC on ``mpc_config``, default mpc.yaml: the run's), over the whole recorded run (the
+    report's reference and VAF)."""
     from headneck_analysis.experiment import read_mcap
     from headneck_analysis.metrics import vaf
     from headneck_analysis.report import offline_reference
     try:
         trial = read_mcap(bag, name='bag (stack)')
-        ref = offline_reference(trial)
+        ref = offline_reference(trial, mpc_config)
     except Exception as exc:  # noqa: BLE001 - any failure is a figure of the run, not fatal
         return {'error': f'{type(exc).__name__}: {exc}'}
     return {'pitch': vaf(ref.signals['pitch'], trial.signals['pitch']),
@@ -223,11 +231,12 @@ def vaf_against_offline(bag: Path) -> Dict[str, Any]:
 
 
 def run_case(case: str, seconds: float, profile: str, work: Path, tick_cpu: int,
-             other_cpu: int) -> Dict[str, Any]:
-    """One trial of ``case``; its figures (module docstring)."""
+             other_cpu: int, mpc_config: Optional[Path] = None) -> Dict[str, Any]:
+    """One trial of ``case`` (the MPC on ``mpc_config`` if given); its figures (module
+    docstring)."""
     bag = work / f'case_{case}'
     cpus = hog_cpus(case, tick_cpu, other_cpu)
-    stack = (stall_stack(work, STALL_CASES[case]) if case in STALL_CASES else benchlib.STACK)
+    stack = case_stack(work, case, mpc_config)
     cmd = benchlib.launcher_command(stack, 'realtime', seconds, bag, profile)
     print(f'[bench_load] case {case}: {seconds:g} s, hogs on cpus {cpus}'
           + (f', MPC stalls of {STALL_TICKS} ticks every {STALL_EVERY}, policy_law '
@@ -269,7 +278,7 @@ def run_case(case: str, seconds: float, profile: str, work: Path, tick_cpu: int,
         value = n.mpc_counter(key)
         if value is not None:
             out[f'mpc_{key}'] = value
-    out['vaf_pct'] = vaf_against_offline(bag)
+    out['vaf_pct'] = vaf_against_offline(bag, mpc_config)
     out['per_window'] = tick_windows(bag, steal)
     return out
 
@@ -317,6 +326,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help='length of the soak (case e), s')
     parser.add_argument('--cases', default=','.join(CASES),
                         help='comma-separated subset of a,b,c,d,e,f,g')
+    parser.add_argument('--mpc-config', type=Path, default=None,
+                        help='MPC settings YAML for every case (e.g. config/mpc_paper.yaml, '
+                        'the paper\'s weights); default: the shipped config/mpc.yaml')
     benchlib.add_profile(parser)
     benchlib.add_keep(parser)
     benchlib.add_output(parser, 'bench_load')
@@ -326,6 +338,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     if bad or not cases:
         print(f'bench_load: --cases {args.cases}: expected a subset of {",".join(CASES)}',
               file=sys.stderr)
+        return 2
+    if args.mpc_config is not None and not args.mpc_config.is_file():
+        print(f'bench_load: --mpc-config {args.mpc_config}: no such file', file=sys.stderr)
         return 2
     for name, v in (('--seconds', args.seconds), ('--soak-seconds', args.soak_seconds)):
         if not v > 0:
@@ -341,12 +356,14 @@ def main(argv: Optional[List[str]] = None) -> int:
         work.mkdir(parents=True, exist_ok=True)
         for case in cases:
             seconds = args.soak_seconds if case == 'e' else args.seconds
-            run = run_case(case, seconds, args.profile, work, tick_cpu, other_cpu)
+            run = run_case(case, seconds, args.profile, work, tick_cpu, other_cpu,
+                           args.mpc_config)
             run['targets'] = targets(run)
             runs[case] = run
     summary = {
         'benchmark': 'bench_load', 'profile': args.profile, 'seconds': args.seconds,
         'soak_seconds': args.soak_seconds, 'cases': cases,
+        'mpc_config': None if args.mpc_config is None else str(args.mpc_config),
         'tick_cpu': tick_cpu, 'other_cpu': other_cpu,
         'machine': benchlib.machine('cpus', 'platform', 'load_average_1min_at_end'),
         'runs': runs,

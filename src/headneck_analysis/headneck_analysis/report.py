@@ -333,14 +333,16 @@ def match_profile(d: np.ndarray, dt: float) -> Tuple[Any, int]:
                          '/trunk/accel samples; pass --profile NAME')
 
 
-def offline_reference(bag: Trial) -> Trial:
-    """The offline simulation (RTI MPC of config/mpc.yaml, plant from rest) of the bag's
-    recorded perturbation, on the bag's time grid."""
+def offline_reference(bag: Trial, mpc_config: Optional[Path] = None) -> Trial:
+    """The offline simulation (RTI MPC of ``mpc_config``, default the installed
+    config/mpc.yaml; plant from rest) of the bag's recorded perturbation, on the bag's time
+    grid. Give the MPC settings file the trial ran with: another file's weights give another
+    response (the paper's weights against the default reference: head-pitch VAF -1.3 %)."""
     from headneck_plant.dynamics import Dynamics
     from headneck_plant.model import default_body_path, load_body
     from headneck_analysis.simulator import make_controller, simulate
     dyn = Dynamics(load_body(default_body_path()))
-    res = simulate(make_controller('rti', dyn), dyn, bag.d)
+    res = simulate(make_controller('rti', dyn, mpc_config=mpc_config), dyn, bag.d)
     if not res.completed:
         raise RuntimeError(f'offline simulation stopped at tick {res.stopped_at} (limits)')
     return Trial(bag.t.copy(), bag.d.copy(), res.signals, 'offline simulation', bag.period,
@@ -349,9 +351,11 @@ def offline_reference(bag: Trial) -> Trial:
 
 def bag_report(bag_path: Path, out: Path, experiment: Optional[Path] = None,
                profile: Optional[str] = None, label: Optional[str] = None,
-               skip_periods: int = 1, published: Sequence[PublishedFrf] = ()) -> Path:
+               skip_periods: int = 1, published: Sequence[PublishedFrf] = (),
+               mpc_config: Optional[Path] = None) -> Path:
     """Report of a recorded trial (module docstring: reference, profile, window);
-    ``published`` readings are overlaid on the FRF panels."""
+    ``published`` readings are overlaid on the FRF panels; ``mpc_config``: the MPC settings
+    the trial ran with, for the offline reference (default the installed mpc.yaml)."""
     from perturbation_player.signals import load_profile
     bag = read_mcap(bag_path, name='bag (stack)')
     if profile is not None:
@@ -384,11 +388,11 @@ def bag_report(bag_path: Path, out: Path, experiment: Optional[Path] = None,
         a = max(a, 0)
         whole = min(whole, (n - a) // p)
     else:
-        ref, model = offline_reference(bag), bag
+        ref, model = offline_reference(bag, mpc_config), bag
         ref_label = 'offline simulation'
         notes.append('Reference: the offline simulation of the recorded perturbation (RTI '
-                     'MPC of mpc.yaml, plant from rest); lockstep trials match it to '
-                     'round-off.')
+                     f'MPC of {"mpc.yaml" if mpc_config is None else mpc_config}, plant from '
+                     'rest); lockstep trials match it to round-off.')
     ref, model = ref.slice(a, a + whole * p), model.slice(a, a + whole * p)
     path = write_report([(label or prof.name, ref, model)], out, skip_periods,
                         (ref_label, 'stack (bag)'), notes, published)
@@ -439,6 +443,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                    help='body YAML of the published-only report, BODY or BODY:WEIGHTS (its own '
                         'weights YAML); repeatable: one curve each')
     p.add_argument('--weights', type=Path, help='weights YAML of the published-only report')
+    p.add_argument('--mpc-config', type=Path,
+                   help="--bag: the MPC settings YAML the trial ran with (the offline "
+                        "reference's; default: the installed mpc.yaml)")
     p.add_argument('--out', type=Path, required=True, help='output directory')
     args = p.parse_args(argv)
     return run_cli('report', lambda: _run(p, args), errors=(ProfileError,))
@@ -459,7 +466,7 @@ def _run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
             p.error('--model and --bag exclude each other (the bag is the model)')
         try:
             path = bag_report(args.bag, args.out, args.experiment, args.profile, args.label,
-                              args.skip_periods, published)
+                              args.skip_periods, published, args.mpc_config)
         except (ValueError, RuntimeError) as exc:
             print(f'report: {one_line(exc)}', file=sys.stderr)
             return 2

@@ -108,6 +108,37 @@ def test_report_from_a_bag_against_the_offline_simulation(tmp_path):
     assert main(['--bag', str(bag), '--out', str(tmp_path / 'rep2')]) == 2
 
 
+def test_report_reference_runs_the_trials_mpc_settings(tmp_path):
+    # A bag of an offline run with the paper's weights (config/mpc_paper.yaml): with
+    # --mpc-config the reference is that run (VAF 100 %), without it the default weights'
+    # (another response: the figure would mislead).
+    import pytest
+    pytest.importorskip('mcap_ros2.writer')
+    from headneck_common.resources import config_path
+    from perturbation_player.signals import load_profile
+    from headneck_analysis.simulator import make_controller
+    prof_path = tmp_path / 'short_ap.yaml'
+    prof_path.write_text(PROFILE_YAML)
+    paper = config_path('mpc_paper.yaml', 'headneck_mpc')
+    dyn = Dynamics(load_body(default_body_path()))
+    d = load_profile(prof_path).samples(0.005)
+    res = simulate(make_controller('rti', dyn, mpc_config=paper), dyn, d)
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    _write_bag(bag / 'bag_0.mcap', res, dyn)
+
+    def pitch_vaf(*extra: str) -> float:
+        out = tmp_path / f'rep{len(extra)}'
+        assert main(['--bag', str(bag), '--profile', str(prof_path), '--out', str(out),
+                     *extra]) == 0
+        md = (out / 'report.md').read_text()
+        row = [ln for ln in md.splitlines() if ln.startswith('| short_ap |')][0]
+        return float(row.strip('|').split('|')[3])
+
+    assert pitch_vaf('--mpc-config', str(paper)) >= 99.9
+    assert pitch_vaf() < 90.0
+
+
 def test_match_profile_finds_the_installed_profile_and_its_offset():
     import numpy as np
     from perturbation_player.signals import load_profile
