@@ -22,7 +22,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: List[pytest.Item
 
 @pytest.fixture
 def untiered_tests(request: pytest.FixtureRequest) -> List[str]:
-    """Node ids of the collected tests (this session, before deselection) with no tier."""
+    """Node ids of the collected tests (this run, before deselection) with no tier."""
     return request.config.stash[_UNTIERED]
 
 

@@ -16,15 +16,16 @@ Stages (wall time of each is reported):
 3. ``validate_linear``: VAFs of the fitted weights on the held-out trials, linear fast path
    (the whole profile from rest, then the same window).
 4. ``validate_nonlinear``: the same with full nonlinear simulations (plant + RtiController
-   with the fitted weights), the confirmation the issue asks for; also on the fitted trials.
+   with the fitted weights), the check that the fast path did not drift; also on the fitted
+   trials.
 
 Recovered weights are compared with the truth scaled so that q_upper_pitch equals the paper
 value (the controller-equivalent member of the truth's scale family). ``vaf_ceiling`` is the
 best VAF any model can reach against data with this noise: 100 / (1 + 10^(-SNR/10)) %.
 
 Two subjects: :data:`TRUTH` (A) and :data:`TRUTH_FAR` (B, one decade from the paper on every
-fitted weight); each is fitted and validated on its own; issue 17's target is
-:data:`TARGET_VAF` against the noise-free truth on both.
+fitted weight); each is fitted and validated on its own; the target is :data:`TARGET_VAF`
+against the noise-free truth on both.
 
 Usage (repository root, development shell; let the machine be quiet)::
 
@@ -71,7 +72,7 @@ TRUTH = {'q_lower_pitch': 2e4, 'q_upper_pitch': 3e4, 'qd_lower_pitch': 3e3,
 
 TRUTH_FAR = {'q_lower_pitch': 7.4e4, 'q_upper_pitch': 9.5e4, 'qd_lower_pitch': 1.0e3,
              'qd_upper_pitch': 4.6e4, 'tau_lower_pitch': 3.0e1, 'tau_upper_pitch': 9.8e2}
-"""Synthetic subject B (ours, issue 17): every fitted weight exactly 1 decade from the
+"""Synthetic subject B (ours): every fitted weight exactly 1 decade from the
 paper's, alternating up/down (q_upper_pitch at the paper value), inside the fit's search box
 (+-1.5 decades); its loop is stable (spectral radius 0.9988) but slow, so the MPC's
 second-order terms matter (first-order fast path: far below 97 % pitch VAF)."""
@@ -79,7 +80,7 @@ second-order terms matter (first-order fast path: far below 97 % pitch VAF)."""
 TRUTHS = {'A': TRUTH, 'B': TRUTH_FAR}
 
 TARGET_VAF = 97.0
-"""Issue 17's target: held-out VAF against the noise-free truth, X_RH and pitch, both truths."""
+"""The target: held-out VAF against the noise-free truth, X_RH and pitch, both truths (%)."""
 
 SNR_DB = 20.0
 """Measurement noise (ours): noise RMS 10 % of each signal's RMS."""

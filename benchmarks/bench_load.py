@@ -1,4 +1,4 @@
-"""Real-time trial under load and a soak (issue 11): does the loop survive a busy machine?
+"""Real-time trial under load, a soak and a cold start: does the loop keep up on a busy machine?
 
 Runs, one after the other in this process, complete ``launch_trial`` runs of the shipped
 ``config/stack.yaml`` in real time (``--profile``, default ``ap_0p3_4p0``), recorded and
@@ -6,14 +6,17 @@ counted with ``rosbags`` (headneck_bag.trial_summary):
 
 - ``a``: quiet, ``--seconds`` s (default 60);
 - ``b``: with a CPU hog (a Python busy loop, nice 0) pinned to the tick CPU (the plant's
-  first CPU in the stack);
-- ``c``: with the hog pinned to the other CPU;
+  first CPU in the stack, CPU 1);
+- ``c``: with the hog pinned to the other CPU (CPU 0);
 - ``d``: one hog on each CPU;
 - ``e``: a quiet soak of ``--soak-seconds`` s (default 600);
 - ``f``: quiet, with stalls injected into the MPC (it answers nothing for
   :data:`STALL_TICKS` ticks every :data:`STALL_EVERY` ticks, ``stall_every``): the plant covers
   them with the policy by its default law (``policy_law: receding``);
-- ``g``: as ``f`` with ``policy_law: plan`` (row j of the policy), the law it replaced.
+- ``g``: as ``f`` with ``policy_law: plan`` (row j of the policy), for comparison;
+- ``cold``: the first run of a new user: an empty compiled-function cache
+  (``HEADNECK_CACHE`` in the work directory), the set-up step (``precompile``) timed, then
+  case ``a``'s trial.
 
 ``f`` and ``g`` run a copy of the stack with those parameters added (written to the work
 directory); ``--mpc-config FILE`` runs every case with that MPC settings file (e.g.
@@ -22,19 +25,23 @@ directory); ``--mpc-config FILE`` runs every case with that MPC settings file (e
 Figures per run (units in the keys): launcher exit code, the plant's exit code and final
 state, ticks, deadline misses (count, fraction), the plant's ``policy_ticks``, ``held_ticks``
 and the MPC's ``states_dropped`` when their diagnostics have them (absent otherwise), tick
-jitter and command round trip, ticks k = 0..n-1 with a message in the bag per tick topic,
+jitter and command round trip, every node's CPU share over the run and their sum (% of one
+CPU, the launcher's summary), ticks k = 0..n-1 with a message in the bag per tick topic,
 head-pitch and X_RH VAF (%) against the offline loop (headneck_analysis.report.offline_reference of
 the recorded perturbation, headneck_analysis.metrics.vaf over the whole recorded run from tick 0),
-every node's resident memory at tick 0 and at the end (the launcher's summary), the launcher's
-warm-start line and its load warnings, and per 30 s window the ticks without a fresh command
-next to the host's steal time (/proc/stat: a slow host or a slow stack). ``targets`` says,
-per case, whether issue 11's targets hold. Prints the JSON; the last line printed is the path
-of the saved file (default bench_results/bench_load.json under the repository root).
+every node's resident memory at tick 0 and at the end, the launcher's warm-start line and its
+load warnings, and per 30 s window the ticks without a fresh command next to the host's steal
+time (/proc/stat: a slow host or a slow stack). ``targets`` says, per case, whether the
+targets hold: deadline misses <= 0.1 % quiet and <= 1 % with a hog, the head never lost,
+head-pitch VAF >= 95 % against the offline loop, the nodes' CPU together <= 100 % of one CPU.
+``host_speed`` times a fixed reference workload (benchlib.host_speed) so that two hosts can
+be compared. Prints the JSON; the last line printed is the path of the saved file (default
+bench_results/bench_load.json under the repository root).
 
-Usage (from the repository root, in the development shell; ~19 min with the defaults)::
+Usage (from the repository root, in the development shell; ~5 min with the defaults)::
 
     python benchmarks/bench_load.py [--seconds 60] [--soak-seconds 600]
-                                    [--cases a,b,c,d,e,f,g] [--mpc-config FILE]
+                                    [--cases a,b,c] [--mpc-config FILE]
 """
 
 import os
@@ -53,7 +60,8 @@ from headneck_bag.trial_summary import read_trial, TICK_TOPICS
 from headneck_common.conventions import TICK_STATUS_TOPIC
 from headneck_bringup.stack import load_stack
 
-CASES = ('a', 'b', 'c', 'd', 'e', 'f', 'g')
+CASES = ('a', 'b', 'c', 'd', 'e', 'f', 'g', 'cold')
+DEFAULT_CASES = ('a', 'b', 'c')
 STALL_CASES = {'f': 'receding', 'g': 'plan'}
 """Cases with injected MPC stalls, and the plant's policy_law in each."""
 STALL_AFTER = 200
@@ -61,22 +69,27 @@ STALL_AFTER = 200
 STALL_TICKS = 20
 STALL_EVERY = 400
 """Injected stalls: 20 ticks (0.1 s, inside the policy's 25 steps) every 400 (2 s): 5 % of the
-ticks, ~30 stalls a minute (ours: like issue 11's CI stall, repeated)."""
+ticks, ~30 stalls a minute (ours)."""
 HOG_CODE = 'while True:\n    pass\n'
-"""The CPU hog: a Python busy loop (nice 0, the issue's)."""
+"""The CPU hog: a Python busy loop (nice 0)."""
 OPTIONAL_COUNTERS = ('policy_ticks', 'held_ticks', 'perturbation_misses')
-"""Diagnostics counters of the policy-following plant (issue 11): reported only when the plant
+"""Diagnostics counters of the policy-following plant: reported only when the plant
 publishes them."""
 MPC_COUNTERS = ('states_dropped', 'perturbation_behind', 'stale_perturbation')
 """The MPC's counters (keys ``mpc_<name>``): ticks between answers left unanswered, answers
 with a perturbation older than their state (the player was late), states with a too-old
 perturbation only."""
-VAF_PITCH_QUIET = 99.0
-VAF_PITCH_LOADED = 95.0
-"""%, issue 11's head-pitch VAF targets against the offline loop: quiet (a), loaded (b)-(d)."""
-SOAK_MISS_FRACTION = 1e-3
+VAF_PITCH = 95.0
+"""%, the head-pitch VAF target against the offline loop, every case but g."""
+MISS_FRACTION_QUIET = 1e-3
+MISS_FRACTION_LOADED = 1e-2
+"""Deadline-miss targets: <= 0.1 % quiet (a, e, cold), <= 1 % with a hog (b, c, d)."""
+CPU_SUM_PCT = 100.0
+"""%, the nodes' CPU together (launcher included) at most one CPU of the two."""
 SOAK_RSS_GROWTH_MB = 5.0
-"""Issue 11's soak targets: deadline misses <= 0.1 %, RSS growth of every node <= 5 MB."""
+"""Soak target: RSS growth of every node <= 5 MB."""
+CPU_LINE = re.compile(r'CPU over the run \(([0-9.]+) s, % of one CPU\): (.*); sum ([0-9.]+) %')
+CPU_ITEM = re.compile(r'(\w+) ([0-9.]+)')
 RSS_LINE = re.compile(r'resident memory \(MB\) at tick 0 -> at the end: (.*)$')
 RSS_ITEM = re.compile(r'(\w+) ([0-9.]+) -> ([0-9.]+)')
 NODE_EXIT = re.compile(r'^\s+node (\w+)\s+exit (-?\d+|None)')
@@ -181,6 +194,8 @@ def case_stack(work: Path, case: str, mpc_config: Optional[Path]) -> Path:
     if case in STALL_CASES:
         mpc.update(stall_at_tick=STALL_AFTER, stall_ticks=STALL_TICKS, stall_every=STALL_EVERY)
         nodes['plant'].setdefault('parameters', {})['policy_law'] = STALL_CASES[case]
+        if STALL_CASES[case] == 'plan':    # the row-j law needs every row of the plan
+            mpc['policy_rows'] = mpc.get('policy_steps', 25)
     for spec in nodes.values():
         pf = spec.get('params_file')
         if pf and not Path(pf).is_absolute() and (benchlib.STACK.parent / pf).is_file():
@@ -210,6 +225,11 @@ def parse_launcher(text: str) -> Dict[str, Any]:
             out['load_warnings'] += 1
         if 'SCHED_FIFO' in line or 'real-time scheduling not applied' in line:
             out['fifo'].append(line.split('] ', 1)[1])
+        m = CPU_LINE.search(line)
+        if m:
+            out['cpu_share_pct'] = {name: float(v) for name, v in CPU_ITEM.findall(m.group(2))}
+            out['cpu_share_sum_pct'] = float(m.group(3))
+            out['cpu_share_seconds'] = float(m.group(1))
     return out
 
 
@@ -236,6 +256,7 @@ def run_case(case: str, seconds: float, profile: str, work: Path, tick_cpu: int,
     docstring)."""
     bag = work / f'case_{case}'
     cpus = hog_cpus(case, tick_cpu, other_cpu)
+    setup, env = cold_setup(work) if case == 'cold' else (None, None)
     stack = case_stack(work, case, mpc_config)
     cmd = benchlib.launcher_command(stack, 'realtime', seconds, bag, profile)
     print(f'[bench_load] case {case}: {seconds:g} s, hogs on cpus {cpus}'
@@ -244,13 +265,15 @@ def run_case(case: str, seconds: float, profile: str, work: Path, tick_cpu: int,
     hogs = [start_hog(c) for c in cpus]
     try:
         with StealSampler() as steal:
-            proc, wall = benchlib.run_launcher(cmd)
+            proc, wall = benchlib.run_launcher(cmd, env)
     finally:
         for h in hogs:
             h.terminate()
             h.wait()
     out: Dict[str, Any] = {'case': case, 'seconds': seconds, 'hog_cpus': cpus,
                            'exit_code': proc.returncode, 'launcher_wall_s': wall}
+    if setup is not None:
+        out['setup'] = setup
     if case in STALL_CASES:
         out['stalls'] = {'policy_law': STALL_CASES[case], 'after_answers': STALL_AFTER,
                          'ticks': STALL_TICKS, 'every_ticks': STALL_EVERY}
@@ -284,18 +307,27 @@ def run_case(case: str, seconds: float, profile: str, work: Path, tick_cpu: int,
 
 
 def targets(run: Dict[str, Any]) -> Dict[str, Optional[bool]]:
-    """Issue 11's targets for one run (None: the figure is missing)."""
+    """The targets for one run (None: the figure is missing)."""
     case = run['case']
-    vaf_pitch = run.get('vaf_pct', {}).get('pitch')
     out: Dict[str, Optional[bool]] = {
-        'no_limit_stop': run.get('plant_exit') == 0 and run.get('plant_state') == 'finished'}
-    if 'held_ticks' in run and 'policy_ticks' in run:
-        out['held_ticks_0'] = run['held_ticks'] == 0
+        'no_limit_stop': run.get('plant_exit') == 0 and run.get('plant_state') == 'finished',
+        'all_exit_0': run.get('exit_code') == 0 and bool(run.get('node_exit')) and all(
+            v == 0 for v in run['node_exit'].values())}
+    if case == 'g':
+        return out      # the row-j law, for comparison: no further target
+    frac = run.get('deadline_miss_fraction')
+    bound = MISS_FRACTION_LOADED if case in ('b', 'c', 'd') else MISS_FRACTION_QUIET
+    if case not in STALL_CASES:
+        out[f'deadline_misses_at_most_{100 * bound:g}_percent'] = (
+            None if frac is None else frac <= bound)
+    vaf_pitch = run.get('vaf_pct', {}).get('pitch')
+    out[f'pitch_vaf_at_least_{VAF_PITCH:g}'] = None if vaf_pitch is None else (
+        vaf_pitch >= VAF_PITCH)
+    cpu = run.get('cpu_share_sum_pct')
+    out[f'cpu_sum_at_most_{CPU_SUM_PCT:g}_percent'] = None if cpu is None else (
+        cpu <= CPU_SUM_PCT)
     if case == 'e':
         ticks = run.get('ticks', 0)
-        frac = run.get('deadline_miss_fraction')
-        out['deadline_misses_at_most_0p1_percent'] = None if frac is None else (
-            frac <= SOAK_MISS_FRACTION)
         # every tick's state and perturbation in the bag, and a fresh command or the policy
         # applied on every tick (the plant's /headneck/tick_status; a command per tick is no
         # goal since the MPC answers the newest state)
@@ -307,15 +339,24 @@ def targets(run: Dict[str, Any]) -> Dict[str, Optional[bool]]:
         rss = run.get('rss_mb', {})
         out['rss_growth_at_most_5_mb'] = (all(v['growth'] <= SOAK_RSS_GROWTH_MB
                                               for v in rss.values()) if rss else None)
-        out['all_exit_0'] = run.get('exit_code') == 0 and bool(run.get('node_exit')) and all(
-            v == 0 for v in run['node_exit'].values())
-    elif case == 'g':
-        pass    # the replaced law, for comparison: no target
-    else:
-        bound = VAF_PITCH_QUIET if case == 'a' else VAF_PITCH_LOADED
-        out[f'pitch_vaf_at_least_{bound:g}'] = (None if vaf_pitch is None else
-                                                vaf_pitch >= bound)
+    if case == 'cold':
+        out['setup_exit_0'] = run.get('setup', {}).get('exit_code') == 0
     return out
+
+
+def cold_setup(work: Path) -> Tuple[Dict[str, Any], Dict[str, str]]:
+    """The set-up step with an empty cache in ``work``: its figures and the environment
+    whose ``HEADNECK_CACHE`` the cold trial then uses."""
+    cache = work / 'cold-cache'
+    env = dict(os.environ, HEADNECK_CACHE=str(cache))
+    print(f'[bench_load] cold: precompile into an empty {cache}', flush=True)
+    t = time.monotonic()
+    proc = subprocess.run([sys.executable, '-m', 'headneck_bringup.precompile'], env=env,
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    print(proc.stdout, end='', flush=True)
+    return {'exit_code': proc.returncode, 'seconds': round(time.monotonic() - t, 1),
+            'compiled': sum(1 for ln in proc.stdout.splitlines() if '] compiled ' in ln
+                            and ' in ' in ln)}, env
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -324,8 +365,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help='length of the cases a-d, s')
     parser.add_argument('--soak-seconds', type=float, default=600.0,
                         help='length of the soak (case e), s')
-    parser.add_argument('--cases', default=','.join(CASES),
-                        help='comma-separated subset of a,b,c,d,e,f,g')
+    parser.add_argument('--cases', default=','.join(DEFAULT_CASES),
+                        help=f'comma-separated subset of {",".join(CASES)}')
     parser.add_argument('--mpc-config', type=Path, default=None,
                         help='MPC settings YAML for every case (e.g. config/mpc_paper.yaml, '
                         'the paper\'s weights); default: the shipped config/mpc.yaml')

@@ -27,7 +27,7 @@ Measured:
 - ``backend`` (``qp_backend`` of the settings, default ``riccati``: Riccati feedback, HPIPM
   only when a bound would bind) and ``bound_active_ticks`` (ticks answered by HPIPM because
   the bound-free solution violated a bound); ``baseline_hpipm``: the same loop with every QP
-  solved by HPIPM (the previous feedback phase), its timings, the ratios against it and the
+  solved by HPIPM (``qp_backend: hpipm``), its timings, the ratios against it and the
   largest torque difference (the two solve the same QP).
 - ``offline_realtime_factor``: the offline closed loop of ``simulate``
   (headneck_analysis.simulator) over the whole profile (84 s of ap_0p3_4p0), simulated seconds per
@@ -149,7 +149,7 @@ def main() -> None:
     ipopt = (ConvergedController(settings, dyn, method='ipopt') if args.ipopt_every > 0
              else None)
     xs, us, fb, prep, ipopt_ms, ipopt_du = _rti_loop(rti, plant, d, ipopt, args.ipopt_every)
-    # The previous feedback phase (every QP by HPIPM) on the same loop: the baseline.
+    # The other backend (every QP by HPIPM, unless that is the settings') on the same loop.
     base_backend = 'hpipm' if settings.qp_backend != 'hpipm' else 'riccati'
     rti_base = RtiController(replace(settings, qp_backend=base_backend), dyn)
     xs_b, us_b, fb_b, prep_b, _, _ = _rti_loop(rti_base, plant, d, None, 0)

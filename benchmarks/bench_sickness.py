@@ -6,7 +6,7 @@ untimed warm-up run (compiles or loads the generated C of the SVC chunks), ``--r
 
 - ``svc_s``: :func:`headneck_analysis.sickness.simulate_svc` (two-step start included);
 - ``msdv_s``: :func:`headneck_analysis.sickness.msdv` of f_z - 9.81 (Wf filter + integral);
-- ``total_s``: both (the issue's target: <= 1 s).
+- ``total_s``: both (target: <= 1 s).
 
 ``online_node_cpu_share``: the sickness node's CPU share (CPU time / wall time, 1.0 = one
 whole CPU) during a real-time trial of ``--online-seconds`` s through ``launch_trial`` with the
@@ -38,7 +38,7 @@ from headneck_analysis import sickness as sk
 from headneck_bringup import proc_watch
 
 TARGET_S = 1.0
-"""The issue's target for a 30-min record, s."""
+"""The target for a 30-min record, s."""
 
 
 def _record(n: int, dt: float):

@@ -43,9 +43,9 @@ from headneck_analysis.sweep_case import run_case, warm_process
 from headneck_analysis.sweep_grid import load_grid
 
 TARGET_SPEEDUP = 1.8
-"""The issue's target speedup of 2 workers on 2 cores."""
+"""The target speedup of 2 workers on 2 cores."""
 TARGET_OVERHEAD = 0.10
-"""The issue's target per-case overhead against the offline loop alone."""
+"""The target per-case overhead against the offline loop alone."""
 
 
 def _close(client: Any) -> None:

@@ -4,11 +4,11 @@ Runs, one after the other in this process (the machine is shared: compare within
 a complete ``launch_trial`` (player, plant, MPC, recorder as separate processes) of the
 ``--profile`` perturbation, recorded and counted with ``rosbags`` (headneck_bag.trial_summary):
 
-- ``realtime``: the shipped ``config/stack.yaml`` in real time for ``--duration`` s (the issue's
-  acceptance: plant 200 +- 0.5 Hz, deadline misses <= 0.1 %, every tick's joint state,
+- ``realtime``: the shipped ``config/stack.yaml`` in real time for ``--duration`` s (the
+  acceptance targets: plant 200 +- 0.5 Hz, deadline misses <= 0.1 %, every tick's joint state,
   command and perturbation in the bag, every node exits 0).
-- ``realtime_baseline`` (unless ``--no-baseline``): the same stack as it was before the
-  real-time work: every node on rclpy's SingleThreadedExecutor (``executor: single``), the
+- ``realtime_baseline`` (unless ``--no-baseline``): the same stack without its real-time
+  measures: every node on rclpy's SingleThreadedExecutor (``executor: single``), the
   MPC's preparation inline (``prepare_thread: false``), no scheduling (no nice, no CPU
   affinity, for the launcher neither), no Fast DDS profile (the environment's
   ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: UDP + shared memory, 3 s heartbeats). Deep

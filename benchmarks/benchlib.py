@@ -81,10 +81,32 @@ def distribution(values: Sequence[float]) -> Dict[str, float]:
             'max': float(arr.max()), 'mean': float(arr.mean()), 'n': int(arr.size)}
 
 
+HOST_SPEED_N = 1_000_000
+HOST_SPEED_REPEAT = 5
+
+
+def host_speed() -> Dict[str, Any]:
+    """A fixed CPU-bound reference workload timed on this host now (pure Python, one core:
+    ``sum(i * i for i in range(HOST_SPEED_N))``, best of HOST_SPEED_REPEAT), so figures taken
+    on two hosts of one kind can be compared: hosts of one machine kind differ by ~2x. Lower is
+    faster."""
+    best = math.inf
+    for _ in range(HOST_SPEED_REPEAT):
+        t = time.perf_counter()
+        sum(i * i for i in range(HOST_SPEED_N))
+        best = min(best, time.perf_counter() - t)
+    return {'python_loop_ms': round(best * 1e3, 2),
+            'workload': f'sum(i * i for i in range({HOST_SPEED_N})), best of '
+                        f'{HOST_SPEED_REPEAT}, one core'}
+
+
 def save(summary: Mapping[str, Any], path: Path,
          default: Optional[Callable[[Any], Any]] = None) -> Path:
-    """Print ``summary`` as indented JSON, write it to ``path`` (directories created), then
-    print the path: the last line a benchmark prints."""
+    """Print ``summary`` as indented JSON (with this host's :func:`host_speed`, measured
+    now, unless the benchmark measured it already), write it to ``path`` (directories
+    created), then print the path: the last line a benchmark prints."""
+    summary = dict(summary)
+    summary.setdefault('host_speed', host_speed())
     text = json.dumps(summary, indent=2, default=default)
     print(text)
     path.parent.mkdir(parents=True, exist_ok=True)

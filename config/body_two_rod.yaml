@@ -10,7 +10,7 @@
 #   [B80] Beier et al. 1979/80, 21 cadaver heads: mean radii of gyration 6.89 / 7.18 / 5.85 cm
 #         (about the x / y / z axes, i.e. roll / pitch / yaw)
 # Values marked "ours" are documented choices where no source gives a number.
-# Cervical level of joint 2 (ours): C4/C5, the mid-cervical region the issue suggests. In [M14]
+# Cervical level of joint 2 (ours): C4/C5, a mid-cervical level. In [M14]
 # (neutral posture) the C4/C5 joint lies (0.0105, 0.0518) m from T1 (x forward, y up):
 # |T1 -> C4/C5| = 0.0529 m, 39 % of |T1 -> C0| = |(0.016, 0.135)| = 0.136 m.
 # Limitation (ours, as in body_50th_male.yaml): links are straight along their z axis, so the

@@ -10,15 +10,15 @@ mpc:
   dt: 0.005                        # s, paper control step
   horizon: 25                      # intervals, paper: 25 samples = 0.125 s
   substeps: 1                      # RK4 steps per interval (ours: fastest mode 13.5 1/s)
-  # Stage LSQ weights. Default (issue 14): fitted with this project's fitting to the published
+  # Stage LSQ weights, fitted with this project's fitting to the published
   # FRF readings config/published_frf/happee2017_b8ec_*.csv (Happee et al. 2017 J Biomech 58,
   # Fig. 5, 0.3-8 Hz eyes closed, a third-party digitisation; see docs/references.md and the
-  # README "The paper's model and the magnitude humans show"): linearized least squares of log
+  # docs/science.md): linearized least squares of log
   # gain and phase of head pitch and X_RH, default body, five stage and four terminal weights
   # free, q_upper_pitch held at the paper's 9.5e4 (a common scale leaves the MPC unchanged);
   # roll/yaw = pitch of the same joint (ours); `fit --published happee2017_b8ec` returns them.
   # w_qd and wn_qd of the upper joint sit on the search bounds and the upper torque and
-  # terminal weights are not identified (README). With the paper's own weights
+  # terminal weights are not identified (docs/science.md). With the paper's own weights
   # (config/mpc_paper.yaml) the head responds 50-120x less than people do.
   w_q: [3.641e+5, 3.641e+5, 3.641e+5, 9.5e+4, 9.5e+4, 9.5e+4]     # 1/rad^2
   w_qd: [922.4, 922.4, 922.4, 0.46, 0.46, 0.46]                   # s^2/rad^2

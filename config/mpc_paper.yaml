@@ -1,7 +1,7 @@
 # The paper's MPC weights (Messiou, Papaioannou & Happee, section 3: the fitted pitch weights;
 # docs/references.md "Fitted weights"): an alternative to the default weights of
 # config/mpc.yaml, which are fitted to published FRFs because with these the head responds
-# 50-120x less than people do (README "The paper's model and the magnitude humans show").
+# 50-120x less than people do (docs/science.md "Default weights and the magnitude people show").
 # Roll/yaw = pitch of the same joint and terminal = stage weights are ours (the paper gives
 # neither). Every other setting is config/mpc.yaml's. Use: mpc_node -p config_file:=<this file>,
 # simulate/fit --mpc-config, or a stack's mpc params_file.

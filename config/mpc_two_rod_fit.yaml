@@ -1,4 +1,4 @@
-# MPC weights for the two-rod body of the paper's text (config/body_two_rod.yaml; issue 14), an
+# MPC weights for the two-rod body of the paper's text (config/body_two_rod.yaml), an
 # alternative to the default body and weights: written by
 #   fit --published happee2017_b8ec --body config/body_two_rod.yaml --out
 #       config/mpc_two_rod_fit.yaml

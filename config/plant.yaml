@@ -18,6 +18,9 @@
     require_perturbation: true # lockstep: wait for d_k too; realtime: count perturbation misses
     backend: auto              # compiled | casadi | auto (compiled, else casadi)
     marker_rate: 30.0          # Hz (rounded to whole ticks: every 7th tick = 28.6 Hz), 0 = off
+    head_rate: 50.0            # Hz, head pose/twist for viewers (every 4th tick); 0 = off
+    imu_rate: 100.0            # Hz, IMUs (every 2nd step: the sickness node's 0.01 s model step)
+    tick_status_every: false   # tick status only for steps without a fresh command (policy, held)
     diagnostics_rate: 1.0      # Hz
     lockstep_resend_period: 1.0  # s without progress before the current tick is re-sent
     start_gate: true           # realtime: hold x_0 until the first command answers it

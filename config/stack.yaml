@@ -6,7 +6,12 @@ stack:
   duration: null                 # s; null = the perturbation profile's length
   profile: ap_0p3_2p0            # config/profiles/<name>.yaml (perturbation_player)
   output_dir: runs               # default bag: runs/<UTC time>_<mode> (--bag-dir overrides)
-  startup_timeout: 60.0          # s, ours: first start may compile the CasADi code (codegen cache)
+  # s without progress, ours: a node that compiles (a configuration the set-up did not
+  # compile) reports it on /headneck/startup, and every report restarts this deadline
+  startup_timeout: 60.0
+  # real time: above this fraction of deadline misses the run did not keep up (exit 3):
+  # the bag then shows the policy follower more than the model (ours: 1 %)
+  max_deadline_misses: 0.01
   shutdown_timeout: 10.0         # s, ours: per escalation step SIGINT -> SIGTERM -> SIGKILL
   environment:
     # Fast DDS profiles (see the file): UDP on 127.0.0.1 only, no shared memory, 100 ms writer
@@ -22,26 +27,29 @@ stack:
   # Real-time priorities and locked memory of the nodes (their `fifo`, `threads: {pattern:
   # {fifo: N}}` and `mlockall` below); --realtime-scheduling on|off overrides. Refused (no
   # CAP_SYS_NICE / RLIMIT_RTPRIO 0, RLIMIT_MEMLOCK without CAP_IPC_LOCK): one warning, the
-  # trial runs without. Measured: README "Real time".
+  # trial runs without. Measured: docs/performance.md.
   realtime_scheduling: true
   # Tick 0 once every node is idle: the CPU share of each node over consecutive 0.5 s windows
-  # changed by <= 5 % of a CPU and none uses > 90 % (ours; at tick 0 the nodes used 40-58 %
-  # of a CPU without it, issue 11; settled: MPC ~35-43 %, plant 12-28 %, player and recorder
-  # 4-10 %, answering the start gate's x_0 copies); at least 1 s, at most 10 s of waiting
+  # changed by <= 5 % of a CPU and none uses > 90 % (ours: the nodes' start-up work, imports
+  # and first allocations, is over before tick 0); at least 1 s, at most 10 s of waiting
   # (then it starts anyway, said so).
   warm_start: {window: 0.5, tolerance: 0.05, busy: 0.9, min_wait: 1.0, timeout: 10.0}
   record:
     enabled: true
+    # The canonical record at every tick (perturbation, state, command, torque source) and
+    # what viewers replay at the rates the plant sends it (head pose and twist 50 Hz,
+    # markers 30 Hz). Head kinematics and IMUs at every tick are functions of the recorded
+    # state, torque and perturbation: the report and the sickness command compute them from
+    # it with the plant's own functions. Not /headneck/head_imu, /trunk/imu (the sickness
+    # node's input; add them here to record them) nor /headneck/mpc_policy (best effort).
     topics: [/trunk/accel, /headneck/joint_states, /trunk/odom, /headneck/torque_cmd,
              /headneck/head_pose, /headneck/head_twist, /headneck/markers, /diagnostics,
-             /clock, /headneck/plant_start, /headneck/tick_status, /headneck/head_imu,
-             /trunk/imu, /headneck/sickness]
-    # not /headneck/mpc_policy: best effort (the recorder reads reliably), 18 KB per tick
+             /clock, /headneck/plant_start, /headneck/tick_status, /headneck/sickness]
     parameters:
       flush_period: 1.0          # s, ours: at most ~1 s of data lost if the recorder is killed
       compression: none          # CPU is scarce (2 cores); bags are small
     # Off the tick's path: CPU 0, below the others (its 1000-deep queues absorb the lag).
-    # Measured (README "Real time"): without scheduling 0.73 % deadline misses in 60 s,
+    # Measured (docs/performance.md): without scheduling 0.73 % deadline misses in 60 s,
     # with nice only 0.04 %, with nice + CPUs 0.02 %. CPUs missing here: warned, not applied.
     scheduling: {nice: 10, cpus: [0]}
   # Live view for Foxglove (launch_trial --live [--live-port P]; headneck_monitor.live_view):
@@ -62,7 +70,7 @@ stack:
       # The tick path (plant -> MPC -> plant) on its own CPU. Fast DDS's asynchronous sender
       # (dds.asyn.*) sends the participant announcements every ~3 s, 3-4 ms of CPU each here
       # (27 closed localhost ports probed per announcement with LOCALHOST discovery); on
-      # CPU 1 it delayed the round trip past the deadline (perf sched): moved to CPU 0.
+      # CPU 1 it delays the round trip past the deadline (perf sched): on CPU 0.
       # The preparation phase (thread mpc.prepare, ~0.85 ms a tick, after the answer) runs
       # on CPU 0 too: inline it kept CPU 1 ~85 % busy (perf sched), so that a slower host
       # minute saturated CPU 1 and the misses came in runs of 5-20 ticks.
@@ -115,12 +123,11 @@ stack:
       modes:
         # realtime: start once plant, MPC and recorder listen (no sample lost at the start);
         # zero pre-roll until the plant's start gate opens (docs/interfaces.md "Tick protocol")
-        # lead_ticks 2: d_k is sent two ticks before t_k. With one tick (the player's default)
-        # the recorder saw d_k only ~2 ms before x_k, and now and then after it: the MPC then
-        # answered x_k with d_{k-1} (torque off the offline loop by 1e-2..4e-2 N m, decaying over
-        # seconds with the slow lower-pitch mode; head-pitch VAF 91 % in one 60 s run); 4
-        # (20 ms, within the plant's perturbation_lookahead of 10) leaves room for a late
-        # player (see its scheduling above)
+        # lead_ticks 4: d_k is sent four ticks (20 ms) before t_k, within the plant's
+        # perturbation_lookahead of 10. A d_k that arrives after x_k makes the MPC answer x_k
+        # with d_{k-1} (torque off the offline loop by 1e-2..4e-2 N m, decaying over seconds
+        # with the slow lower-pitch mode); with one tick of lead that happened now and then
+        # (head-pitch VAF 91 % in a 60 s run), four leave room for a late player
         realtime: {mode: realtime, wait_for_subscribers: '${subscribers:/trunk/accel}',
                    wait_for_plant: true, lead_ticks: 4}
         lockstep: {mode: lockstep, use_sim_time: true,
@@ -141,6 +148,6 @@ stack:
     - {topic: /headneck/head_pose, publisher: plant, subscribers: [recorder]}
     - {topic: /headneck/head_twist, publisher: plant, subscribers: [recorder]}
     - {topic: /headneck/tick_status, publisher: plant, subscribers: [recorder]}
-    - {topic: /headneck/head_imu, publisher: plant, subscribers: [sickness, recorder]}
-    - {topic: /trunk/imu, publisher: plant, subscribers: [sickness, recorder]}
+    - {topic: /headneck/head_imu, publisher: plant, subscribers: [sickness]}
+    - {topic: /trunk/imu, publisher: plant, subscribers: [sickness]}
     - {topic: /clock, publisher: plant, subscribers: [player, mpc, recorder], modes: [lockstep]}

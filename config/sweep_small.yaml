@@ -1,4 +1,4 @@
-# Small population sweep (the README's summary plots, docs/img/sweep_response_vs_*.png):
+# Small population sweep (docs/science.md "Populations", docs/img/sweep_response_vs_*.png):
 # three occupants x the paper's four AP bandwidths, 12 s each (2 s fade + 10 s), the paper's
 # weights. `sweep config/sweep_small.yaml --out runs/sweep-small` (fields: config/sweep.yaml).
 sweep:
@@ -8,5 +8,5 @@ sweep:
     p95_male: body_p95_male.yaml
   profiles: [ap_0p3_1p2, ap_0p3_2p0, ap_0p3_4p0, ap_0p3_8p0]
   amplitude_scales: [1.0]
-  weight_sets: {paper: {}}     # the paper's: the default weights do not transfer (README)
+  weight_sets: {paper: {}}     # the paper's: the default weights do not transfer (science.md)
   duration: 12.0               # s, ours: short enough for a few minutes on 2 cores

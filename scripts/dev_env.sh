@@ -11,6 +11,5 @@ for _p in headneck_common headneck_plant headneck_mpc perturbation_player headne
 done
 export PYTHONPATH
 export HEADNECK_CONFIG_DIR="$_hn_root/config"
-export HEADNECK_CACHE="${HEADNECK_CACHE:-$_hn_root/build/codegen-cache}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 unset _hn_root _p

@@ -47,4 +47,18 @@ colcon --log-base "$HEADNECK_ROOT/log" build --base-paths src --build-base build
     mkdir -p "$HEADNECK_ROOT/log"; cat "$HEADNECK_ROOT/log/colcon-build.out"; exit 1; }
 # shellcheck disable=SC1091
 source "$HEADNECK_ROOT/install/setup.bash"
+# Set-up: every generated C function of the default trial compiled once into the one cache
+# (HEADNECK_CACHE, else ~/.cache/headneck), never by a node against a start-up deadline.
+python -m headneck_bringup.precompile || { echo "[env] set-up (precompile) failed" >&2; exit 1; }
+
+# --- ros2 verbs without ros2cli (scripts/shim/ros2, docs/usage.md) ---------------------------
+# On PATH only when `command -v ros2` finds nothing or this shim: a real ros2 CLI is never
+# shadowed, and sourcing again adds nothing.
+_hn_shim="$HEADNECK_ROOT/scripts/shim"
+_hn_ros2="$(command -v ros2 || true)"
+if [ -z "$_hn_ros2" ] || [ "$_hn_ros2" = "$_hn_shim/ros2" ]; then
+  case ":$PATH:" in *":$_hn_shim:"*) ;; *) export PATH="$_hn_shim:$PATH";; esac
+fi
+unset _hn_shim _hn_ros2
+# ---------------------------------------------------------------------------------------------
 set +e

@@ -10,5 +10,4 @@ cd "$HEADNECK_ROOT"
 # headneck_common.testing). ROS 2's safe range on Linux is 0..101; 0 is left to other software.
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 101) + 1 ))}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-export HEADNECK_CACHE="${HEADNECK_CACHE:-$HEADNECK_ROOT/build/codegen-cache}"
 python -m pytest -p no:cacheprovider "$@"

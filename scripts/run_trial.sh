@@ -3,7 +3,7 @@
 # recorded to a rosbag2-compatible MCAP bag, then the validation report of that bag.
 # Creates and builds the environment first (idempotent). Output: runs/<UTC time>/.
 # Default: 60 s of the 0.3-4 Hz anterior-posterior multisine in real time (200 Hz wall clock; the
-# acceptance trial of the README's "Real time"). Extra arguments go to launch_trial and override
+# acceptance trial of docs/real_time.md). Extra arguments go to launch_trial and override
 # the defaults (the last occurrence wins), e.g. `--mode lockstep --duration 84` (the whole profile,
 # deterministic, faster than real time), `--profile ap_0p3_2p0`, `--duration 20`.
 set -eo pipefail
@@ -14,7 +14,6 @@ set -eo pipefail   # env.sh leaves errexit off for interactive shells that sourc
 cd "$HEADNECK_ROOT"
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 1 ))}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
-export HEADNECK_CACHE="${HEADNECK_CACHE:-$HEADNECK_ROOT/build/codegen-cache}"
 run="runs/$(date -u +%Y%m%dT%H%M%SZ)"
 mkdir -p "$run"
 echo "[trial] output in $run"

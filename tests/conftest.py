@@ -103,9 +103,11 @@ class TrialLauncher:
 
     @staticmethod
     def command(*args: str) -> List[str]:
-        """The launcher's command line with ``args``."""
+        """The launcher's command line with ``args``. Its keep-up verdict (exit 3 after more
+        deadline misses than the stack allows) is a timing outcome, off here
+        (``--max-deadline-misses 1``; tests/test_keep_up.py checks it)."""
         return [sys.executable, '-m', LAUNCHER_MODULE, '--stack', str(STACK), '--no-progress',
-                *args]
+                '--max-deadline-misses', '1', *args]
 
     def start(self, args: Sequence[str], env: Mapping[str, str]) -> Launch:
         """Start the launcher with ``args`` in ``env`` (e.g. ``ros_test_env()``)."""

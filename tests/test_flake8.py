@@ -10,8 +10,8 @@ pytestmark = pytest.mark.unit
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKED = ('src', 'tests', 'benchmarks', 'scripts', 'conftest.py')
-"""What is checked, relative to the repository root (scripts/ holds shell scripts today; a
-Python script added there is checked too)."""
+"""What is checked, relative to the repository root (scripts/ holds shell scripts; a Python
+script there is checked too)."""
 MAX_LINE_LENGTH = 99
 """Columns (the project's code style)."""
 

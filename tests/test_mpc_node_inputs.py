@@ -14,6 +14,9 @@ from geometry_msgs.msg import AccelStamped
 import numpy as np
 import pytest
 import rclpy
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from headneck_common.conventions import JOINT_NAMES, N_STATE
 from headneck_common.messages import (
@@ -35,6 +38,8 @@ class Commands:
         self.efforts: List[List[float]] = []
 
     def publish(self, msg) -> None:
+        if isinstance(msg, bytes):    # the node publishes its commands serialized
+            msg = deserialize_message(msg, JointState)
         self.stamps.append(stamp_to_ns(msg.header.stamp))
         self.efforts.append(list(msg.effort))
 
@@ -130,9 +135,9 @@ def test_bad_states_are_rejected(node):
 
 
 def test_a_failed_preparation_stops_the_node(node):
-    """Issue 10: a preparation error is sticky (the linearization is half-written). The next
-    state must get no command (it used to: the idle thread let make_step run on the shifted,
-    old linearization), and the node stops with exit code 1 naming the cause."""
+    """A preparation error is sticky (the linearization is half-written). The next state must
+    get no command (make_step would run on the shifted, stale linearization), and the node
+    stops with exit code 1 naming the cause."""
     prep = node.preparation
 
     def broken() -> None:
@@ -153,7 +158,7 @@ def test_a_failed_preparation_stops_the_node(node):
     node._on_accel(accel(2 * DT_NS))
     try:
         state(node, 2 * DT_NS)
-    except RuntimeError as exc:                # the old node: raised out of the callback
+    except RuntimeError as exc:                # must not be raised out of the callback
         raised = exc
     assert node.pub_cmd.stamps == [0, DT_NS], 'a command after a failed preparation'
     assert raised is None
@@ -171,13 +176,15 @@ class Policies:
         self.policies = []
 
     def publish(self, msg) -> None:
+        if isinstance(msg, bytes):    # the node publishes its policies serialized
+            msg = deserialize_message(msg, Float64MultiArray)
         self.policies.append(policy_from_message(msg))
 
 
 def test_realtime_policy_follows_each_command(realtime_node):
-    """After each solve the policy of that solve, stamped with the state solved for, with
-    policy_steps steps and the MPC's torque bounds; its u_0 is the command (inside the
-    bounds here)."""
+    """After each solve the policy of that solve, stamped with the state solved for, covering
+    policy_steps steps with its first row (the compact policy, policy_rows 1) and the MPC's
+    torque bounds; its u_0 is the command (inside the bounds here)."""
     n = realtime_node
     n.pub_policy = Policies()
     fresh = _grid(n.get_clock().now().nanoseconds) + 40 * DT_NS
@@ -190,6 +197,7 @@ def test_realtime_policy_follows_each_command(realtime_node):
     lo, hi = n.settings.torque_bounds()
     p = pols[-1]
     assert p.steps == n.policy_steps == 25 and p.dt_ns == DT_NS
+    assert p.rows == n.policy_rows == 1
     np.testing.assert_array_equal(p.tau_min, lo)
     np.testing.assert_array_equal(p.tau_max, hi)
     np.testing.assert_allclose(p.u[0], n.pub_cmd.efforts[-1], atol=1e-12)

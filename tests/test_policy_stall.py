@@ -1,4 +1,4 @@
-"""Issue 11: a stall injected into the real-time MPC is covered by the plant's policy follower.
+"""A stall injected into the real-time MPC is covered by the plant's policy follower.
 
 Processes: the MPC (real time, ``stall_at_tick``/``stall_ticks``: it answers nothing for 20
 ticks once) and the plant (real time, 200 Hz wall timer, start gate, ``end_time``); the test

@@ -1,8 +1,9 @@
-"""The sickness node in a whole trial through ``launch_trial`` (config/stack.yaml): a short
-real-time trial whose bag holds the plant's head and trunk IMUs at 200 Hz (one per step) and
-the node's ``/headneck/sickness`` with finite figures for both IMUs, the last of which equal
-the offline model (the ``sickness`` CLI's) on the recorded IMUs. No timing figure is a
-pass/fail check here (the IMU rate is the stamps', one per tick)."""
+"""The sickness node in a whole trial through ``launch_trial`` (config/stack.yaml, with the
+IMUs added to the recorded topics): a short real-time trial whose bag holds the plant's head
+and trunk IMUs at 100 Hz (every second step, the model's 0.01 s grid) and the node's
+``/headneck/sickness`` with finite figures for both IMUs, the last of which equal the offline
+model (the ``sickness`` CLI's) on the recorded IMUs. No timing figure is a pass/fail check
+here (the IMU rate is the stamps')."""
 
 import math
 from pathlib import Path
@@ -10,6 +11,7 @@ import subprocess
 import sys
 
 import pytest
+import yaml
 
 from headneck_common.conventions import HEAD_IMU_TOPIC, SICKNESS_TOPIC, TRUNK_IMU_TOPIC
 from headneck_common.testing import ros_test_env
@@ -27,12 +29,29 @@ DURATION = 4.0
 KEYS = ('msi_percent', 'msi_max_percent', 'conflict', 'msdv_z', 'vomiting_percent')
 
 
+def _stack_recording_the_imus(tmp_path: Path) -> Path:
+    """The shipped stack with the IMUs recorded (``${stack_dir}`` resolved to config/)."""
+    doc = yaml.safe_load(STACK.read_text().replace('${stack_dir}', str(STACK.parent)))
+    st = doc['stack']
+    st['record']['topics'] += [HEAD_IMU_TOPIC, TRUNK_IMU_TOPIC]
+    for wire in st['wiring']:
+        if wire['topic'] in (HEAD_IMU_TOPIC, TRUNK_IMU_TOPIC):
+            wire['subscribers'].append('recorder')
+    for spec in st['nodes'].values():
+        if spec.get('params_file'):
+            spec['params_file'] = str(STACK.parent / spec['params_file'])
+    out = tmp_path / 'stack.yaml'
+    out.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return out
+
+
 def test_sickness_node_in_a_realtime_trial(tmp_path):
     d = tmp_path / 'bag'
-    r = subprocess.run([sys.executable, '-m', 'headneck_bringup.launcher', '--stack', str(STACK),
-                        '--no-progress', '--mode', 'realtime', '--duration', str(DURATION),
-                        '--bag-dir', str(d)], env=ros_test_env(), capture_output=True,
-                       text=True, timeout=180)
+    r = subprocess.run([sys.executable, '-m', 'headneck_bringup.launcher', '--stack',
+                        str(_stack_recording_the_imus(tmp_path)), '--no-progress', '--mode',
+                        'realtime', '--duration', str(DURATION), '--bag-dir', str(d),
+                        '--max-deadline-misses', '1'], env=ros_test_env(),
+                       capture_output=True, text=True, timeout=180)
     out = r.stdout + r.stderr
     assert r.returncode == 0, out
     assert 'node sickness  exit 0' in out, out
@@ -42,12 +61,13 @@ def test_sickness_node_in_a_realtime_trial(tmp_path):
     topics = read_topics(d, [HEAD_IMU_TOPIC, TRUNK_IMU_TOPIC, SICKNESS_TOPIC])
     for topic in (HEAD_IMU_TOPIC, TRUNK_IMU_TOPIC):
         stamps = [s for s, _ in topics[topic]]
-        # one per step x_k -> x_{k+1}, k = 0..ticks-1, on the tick grid from t0: ~200 Hz
+        # one per second step x_k -> x_{k+1}, k = 0, 2, .., ticks-2, on the 10 ms grid from
+        # t0: ~100 Hz
         assert stamps == sorted(set(stamps)), topic
-        assert all((s - n.t0_ns) % DT_NS == 0 and s >= n.t0_ns for s in stamps), topic
-        assert len(stamps) == ticks, (topic, len(stamps), ticks)
+        assert all((s - n.t0_ns) % (2 * DT_NS) == 0 and s >= n.t0_ns for s in stamps), topic
+        assert len(stamps) == ticks // 2, (topic, len(stamps), ticks)
         rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9)
-        assert 190.0 <= rate <= 210.0, (topic, rate)
+        assert 95.0 <= rate <= 105.0, (topic, rate)
         frame = 'head' if topic == HEAD_IMU_TOPIC else 'trunk'
         assert all(m.header.frame_id == frame for _, m in topics[topic])
         fz = [m.linear_acceleration.z for _, m in topics[topic]]

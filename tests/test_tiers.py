@@ -6,7 +6,7 @@ pytestmark = pytest.mark.unit
 
 
 def test_every_collected_test_has_a_tier(untiered_tests):
-    """Checked over everything this session collected, also what ``-m``/``-k`` deselect."""
+    """Checked over everything this run collected, also what ``-m``/``-k`` deselect."""
     assert not untiered_tests, (
         f'{len(untiered_tests)} test(s) without a tier marker (add pytestmark = '
         f'pytest.mark.unit / node / process / realtime): {untiered_tests[:20]}')

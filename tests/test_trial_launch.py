@@ -45,11 +45,10 @@ def accel(msg) -> np.ndarray:
 
 REALTIME_DURATION = 4.0
 """s: 800 ticks. Timing figures are not asserted here: whether the head is held in real time
-follows the host (benchmarks/bench_trial.py measures it, and the real-time acceptance of
-<= 0.1 % misses in 60 s is its). On this shared 2-core machine the miss fraction of a short run
-was 0.0 % in most runs, but 1.95, 4.55 and 18.25 % in three 10 s runs of one noisy minute, and
-in one CI run of the whole suite the MPC answered 23 of 264 ticks in time and the plant stopped
-at its limits after 1.32 s. What must hold either way is asserted: the bag accounts for every
+follows the host (benchmarks/bench_load.py measures it, with the real-time acceptance of
+<= 0.1 % misses in 60 s): on a shared 2-core machine a busy minute can make the MPC answer only
+a fraction of the ticks in time and the plant stop at its limits. What must hold either way
+is asserted: the bag accounts for every
 tick (state, perturbation, the source of its torque, the plant's counters), and the run ends
 in one of two ways, each complete: finished (every node exits 0 after 800 ticks at 200 Hz) or
 a limit stop (the plant exits 1 naming the joint, the launcher stops the others, which exit
@@ -100,13 +99,16 @@ def run_realtime_trial(d: Path, trial_launcher,
     # the samples of late timer callbacks late, in order)
     assert n.ticks_covered['/headneck/joint_states'] == ticks, n
     assert n.ticks_covered['/trunk/accel'] == ticks, n
-    # and its torque's source in the bag (/headneck/tick_status): a command on time ('fresh',
-    # every one of them in the bag), else the MPC's policy or the held command. The MPC
-    # answers only the newest state (issue 11), so not every tick has a command.
+    # and its torque's source in the bag (/headneck/tick_status, a status for each tick
+    # without a fresh command): the MPC's policy or the held command; every other tick
+    # applied its command, on time and in the bag. The MPC answers only the newest state,
+    # so not every tick has a command.
     status = {s: m.frame_id for s, m in topics['/headneck/tick_status'] if s >= n.t0_ns}
-    assert sorted(status) == [n.t0_ns + k * DT_NS for k in range(ticks)], n
-    fresh = {s for s, v in status.items() if v == 'fresh'}
+    grid = [n.t0_ns + k * DT_NS for k in range(ticks)]
+    assert set(status) <= set(grid) and 'fresh' not in status.values(), n
+    fresh = set(grid) - set(status)
     assert len(fresh) == ticks - misses and fresh <= set(cmds), n
+    assert n.tick_sources.get('fresh') == ticks - misses, n
     policy = sum(v == 'policy' for v in status.values())
     assert policy == int(n.plant_number('policy_ticks')), n
     assert misses - policy == int(n.plant_number('held_ticks')), n

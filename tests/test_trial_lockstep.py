@@ -27,9 +27,11 @@ def test_lockstep_trial_records_every_tick(tmp_path):
     ticks = int(round(DURATION / 0.005))
     # states x_0..x_ticks (the plant publishes the final state too), one u_k each; the
     # player sends d_{k+1} on /clock t_k (lookahead 1), so d_0..d_{ticks+1}
-    for t in ('/clock', '/headneck/joint_states', '/trunk/odom',
-              '/headneck/torque_cmd', '/headneck/head_pose', '/headneck/head_twist'):
+    for t in ('/clock', '/headneck/joint_states', '/trunk/odom', '/headneck/torque_cmd'):
         assert counts[t] == ticks + 1, (t, counts[t], r.stdout)
+    # head pose and twist for viewers every 4th tick (head_rate 50 Hz): x_0, x_4, ..., x_600
+    for t in ('/headneck/head_pose', '/headneck/head_twist'):
+        assert counts[t] == ticks // 4 + 1, (t, counts[t], r.stdout)
     assert counts['/trunk/accel'] == ticks + 2, (counts['/trunk/accel'], r.stdout)
     assert 'deadline misses 0' in r.stdout
     # independent reader (rosbags): every tick's state, command and perturbation, once each

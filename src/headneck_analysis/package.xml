@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>headneck_analysis</name>
-  <version>0.1.0</version>
+  <version>0.6.0</version>
   <description>ROS-free analysis of the headneck stack: experiment import, validation metrics (VAF, FRF, coherence), linearized model, offline simulator, reports, weight fitting, published comparisons, motion sickness (SVC, ISO 2631-1) and population sweeps. No module imports rclpy (enforced by a test).</description>
   <maintainer email="headneck-maintainers@example.com">headneck maintainers</maintainer>
   <license>Apache-2.0</license>

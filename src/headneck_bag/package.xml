@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>headneck_bag</name>
-  <version>0.1.0</version>
+  <version>0.6.0</version>
   <description>Recording and bags of the headneck stack: the recorder node (rosbag2-compatible MCAP), bag info/play/repair, live topic inspection, the trial summary read from a bag, and the Foxglove WebSocket bridge core (ROS-free) with its protocol client.</description>
   <maintainer email="headneck-maintainers@example.com">headneck maintainers</maintainer>
   <license>Apache-2.0</license>

@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>headneck_bringup</name>
-  <version>0.1.0</version>
+  <version>0.6.0</version>
   <description>Bring-up of the headneck stack: the stack YAML, the trial launcher (launch_trial: plan, processes and scheduling, the trial run), the launch file for full ROS 2 installs and the trial's Fast DDS profile.</description>
   <maintainer email="headneck-maintainers@example.com">headneck maintainers</maintainer>
   <license>Apache-2.0</license>

@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>headneck_common</name>
-  <version>0.1.0</version>
+  <version>0.6.0</version>
   <description>What every headneck package shares: frames, joint order, state layout and topic names (conventions), QoS profiles, stamps, message packing and the nodes' main loop (node), config lookup (resources) and the process-test helpers (testing).</description>
   <maintainer email="headneck-maintainers@example.com">headneck maintainers</maintainer>
   <license>Apache-2.0</license>

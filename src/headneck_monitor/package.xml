@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>headneck_monitor</name>
-  <version>0.1.0</version>
+  <version>0.6.0</version>
   <description>Online monitors of the headneck stack as ROS nodes: the Foxglove live view (live_view) and the online motion sickness node (sickness_node).</description>
   <maintainer email="headneck-maintainers@example.com">headneck maintainers</maintainer>
   <license>Apache-2.0</license>

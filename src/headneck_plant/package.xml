@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>headneck_plant</name>
-  <version>0.1.0</version>
+  <version>0.6.0</version>
   <description>Head-neck 3D double inverted pendulum on a moving trunk: body model, TMT dynamics, integrator and plant node.</description>
   <maintainer email="headneck-maintainers@example.com">headneck maintainers</maintainer>
   <license>Apache-2.0</license>

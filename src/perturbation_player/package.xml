@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>perturbation_player</name>
-  <version>0.1.0</version>
+  <version>0.6.0</version>
   <description>Trunk perturbation signals (multisines, manoeuvres, CSV and MCAP sources) and the player node.</description>
   <maintainer email="headneck-maintainers@example.com">headneck maintainers</maintainer>
   <license>Apache-2.0</license>

@@ -40,7 +40,7 @@ from scipy import signal
 from headneck_common.csvio import read_table
 from headneck_common.conventions import (
     HEAD_POSE_TOPIC, HEAD_SIGNALS, HEAD_TWIST_TOPIC, HEAD_UNITS, JOINT_STATES_TOPIC,
-    PERTURBATION_TOPIC)
+    PERTURBATION_TOPIC, PLANT_START_TOPIC)
 from headneck_common.user_input import UserInputError
 
 D_COLUMNS: Tuple[str, ...] = ('trunk_ax', 'trunk_ay', 'trunk_az', 'trunk_alpha_x',
@@ -244,17 +244,38 @@ def _stamp_ns(msg: object) -> int:
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
+def _signals_from_pose(dynamics, poses: List[object],
+                       twists: List[object]) -> Dict[str, np.ndarray]:
+    """The validation signals from head poses and twists (frame trunk) of a bag without joint
+    states."""
+    neutral_x = float(dynamics.head_neutral[0])
+    x_rh, pitch, v_rh, rate_y = [], [], [], []
+    for p, tw in zip(poses, twists):
+        x_rh.append(p.position.x - neutral_x)
+        qx, qy, qz, qw = p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w
+        r02 = 2.0 * (qx * qz + qw * qy)
+        r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        pitch.append(math.atan2(r02, r22))
+        v_rh.append(tw.linear.x)
+        rate_y.append(tw.angular.y)
+    return {'x_rh': np.array(x_rh), 'v_rh': np.array(v_rh), 'pitch': np.array(pitch),
+            'pitch_rate': np.array(rate_y)}
+
+
 def read_mcap(path: Union[str, Path], dynamics: Optional[object] = None,
               topics: Optional[Dict[str, str]] = None, rate: Optional[float] = DEFAULT_RATE,
               name: Optional[str] = None) -> Trial:
     """Read a trial from an MCAP bag (a rosbag2 .mcap file or a bag directory holding one).
 
-    Samples are joined on header stamps (t_k): d from /trunk/accel, X_RH = head_pose position
-    x minus the neutral head CoM x (from ``dynamics``, default body), v_rh = head_twist linear
-    x, pitch from the head_pose quaternion (gimbal pitch = atan2(R02, R22)), pitch rate from
-    /headneck/joint_states through ``Dynamics.validation_signals`` (exact); without joint states,
-    head_twist angular y (equal at zero roll/yaw). Only stamps present on every used topic
-    are kept.
+    Samples are joined on header stamps (t_k). d comes from /trunk/accel. With
+    /headneck/joint_states (every trial of this stack: the canonical per-tick state) the four
+    signals are computed from q, qd by ``Dynamics.validation_signals`` of ``dynamics`` (default
+    body), the plant's own head function, so they are exact at every tick whatever rate the
+    head pose was published at. Without joint states (a foreign bag): X_RH = head_pose position
+    x minus the neutral head CoM x, v_rh = head_twist linear x, pitch from the head_pose
+    quaternion (gimbal pitch = atan2(R02, R22)), pitch rate = head_twist angular y (equal at
+    zero roll/yaw). Only stamps present on every used topic are kept, from tick 0 on (the
+    stamp of /headneck/plant_start, if recorded: the start gate's copies of x_0 precede it).
     """
     from headneck_common.bag_reader import mcap_files, read_decoded
 
@@ -262,13 +283,20 @@ def read_mcap(path: Union[str, Path], dynamics: Optional[object] = None,
     topics = {**BAG_TOPICS, **(topics or {})}
     wanted = {v: k for k, v in topics.items()}
     data: Dict[str, Dict[int, object]] = {k: {} for k in topics}
-    for topic, _, msg in read_decoded(path, list(wanted)):
-        data[wanted[topic]][_stamp_ns(msg)] = msg
+    t0: Optional[int] = None
+    for topic, _, msg in read_decoded(path, list(wanted) + [PLANT_START_TOPIC]):
+        if topic == PLANT_START_TOPIC:
+            t0 = int(msg.stamp.sec) * 1_000_000_000 + int(msg.stamp.nanosec)
+        else:
+            data[wanted[topic]][_stamp_ns(msg)] = msg
     path = mcap_files(path)[0]
-    for key in ('accel', 'pose', 'twist'):
+    used = ('accel', 'joints') if data['joints'] else ('accel', 'pose', 'twist')
+    if t0 is not None:
+        for key in used:
+            data[key] = {s: m for s, m in data[key].items() if s >= t0}
+    for key in used:
         if not data[key]:
             raise TrialFormatError(f'{path}: no messages on {topics[key]}')
-    used = ('accel', 'pose', 'twist') + (('joints',) if data['joints'] else ())
     stamps = sorted(set.intersection(*(set(data[k]) for k in used)))
     if len(stamps) < 3:
         raise TrialFormatError(f'{path}: fewer than 3 stamps common to {", ".join(used)}')
@@ -278,30 +306,19 @@ def read_mcap(path: Union[str, Path], dynamics: Optional[object] = None,
         from headneck_plant.dynamics import Dynamics
         from headneck_plant.model import default_body_path, load_body
         dynamics = Dynamics(load_body(default_body_path()))
-    neutral_x = float(dynamics.head_neutral[0])
     d = np.array([[a.accel.linear.x, a.accel.linear.y, a.accel.linear.z,
                    a.accel.angular.x, a.accel.angular.y, a.accel.angular.z]
                   for a in (data['accel'][s] for s in stamps)])
-    x_rh, pitch, v_rh, rate_y = [], [], [], []
-    for s in stamps:
-        p, tw = data['pose'][s].pose, data['twist'][s].twist
-        x_rh.append(p.position.x - neutral_x)
-        qx, qy, qz, qw = p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w
-        r02 = 2.0 * (qx * qz + qw * qy)
-        r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-        pitch.append(math.atan2(r02, r22))
-        v_rh.append(tw.linear.x)
-        rate_y.append(tw.angular.y)
-    pitch_rate = np.array(rate_y)
     if data['joints']:
         xs = np.zeros((len(stamps), 24))
         for i, s in enumerate(stamps):
             js = data['joints'][s]
             xs[i, 0:6] = js.position
             xs[i, 6:12] = js.velocity
-        pitch_rate = dynamics.validation_signals(xs)['pitch_rate']
-    sig = {'x_rh': np.array(x_rh), 'v_rh': np.array(v_rh), 'pitch': np.array(pitch),
-           'pitch_rate': np.asarray(pitch_rate)}
+        sig = {k: np.asarray(v) for k, v in dynamics.validation_signals(xs).items()}
+    else:
+        sig = _signals_from_pose(dynamics, [data['pose'][s].pose for s in stamps],
+                                 [data['twist'][s].twist for s in stamps])
     for k, v in sig.items():
         if not np.all(np.isfinite(v)):
             raise TrialFormatError(f'{path}: non-finite {k} samples')

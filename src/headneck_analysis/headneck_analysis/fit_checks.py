@@ -1,9 +1,9 @@
 """Checks of a fitted weight set (ROS-free): identifiability and nonlinear confirmation.
 
 :func:`identifiability`: how far each fitted weight can move for a small VAF loss of the
-fast path (issue 17's table); :func:`confirm_nonlinear`: VAFs of full nonlinear simulations
-(plant + RTI MPC) with the fitted weights, the check that the fast path did not drift off the
-model.
+fast path (the fit's ``<out>.identifiability.csv``); :func:`confirm_nonlinear`: VAFs of full
+nonlinear simulations (plant + RTI MPC) with the fitted weights, the check that the fast path
+did not drift off the model.
 """
 
 from concurrent.futures import Executor, ProcessPoolExecutor
@@ -22,7 +22,7 @@ from headneck_common.conventions import HEAD_SIGNALS
 
 IDENTIFIABILITY_LOSS = 0.1
 """VAF loss (percentage points of the mean VAF over trials and head signals) the
-identifiability table is computed for (issue 17)."""
+identifiability table is computed for."""
 
 
 def identifiability(obj: FastObjective, theta: np.ndarray, loss: float = IDENTIFIABILITY_LOSS,

@@ -14,8 +14,8 @@ loop costs a large constant plus its spectral radius, so the search leaves it. T
 paper's weights +- ``span_decades``. Search: scipy's ``least_squares`` (trust region reflective,
 forward differences) from each start (the MPC settings' weights, the paper's and, with
 ``global_search``, the best of a seeded differential evolution over the box). The default
-weights of config/mpc.yaml are such a fit (README, "The paper's model and the magnitude humans
-show"); rerunning it from them returns them (test_fit_published.py).
+weights of config/mpc.yaml are such a fit (docs/science.md, "Default weights and the
+magnitude people show"); rerunning it from them returns them (test_fit_published.py).
 """
 
 from dataclasses import dataclass, field

@@ -21,8 +21,8 @@ largest weight; :data:`FIXED_WEIGHT`), and the other five are fitted relative to
 Objectives (per trial, averaged over the trials fitted jointly):
 - GA (``ga_objective``, :data:`GA_OBJECTIVES`): ``angles`` (default, the paper's section 2.3:
   RMSE between the model's and the experiment's angle, head pitch rel. trunk, rad) or
-  ``signals`` (ours, the earlier default: mean over the four head signals of
-  RMSE / std(experiment)), in the steady window.
+  ``signals`` (ours: mean over the four head signals of RMSE / std(experiment)), in the
+  steady window.
 - minimax: normalised magnitude RMSE and phase RMSE (rad) of the periodic FRFs (metrics).
 
 Parallel evaluation through any ``concurrent.futures.Executor`` (default a
@@ -131,7 +131,7 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
             confirmation (default :func:`confirm_nonlinear` when settings.confirm, which also
             fills ``vaf_fast_vs_nonlinear``).
         mpc_config: MPC settings YAML (default the installed config/mpc.yaml): dt, horizon,
-            substeps, torque reference and body of the controllers the fit builds (issue 10).
+            substeps, torque reference and body of the controllers the fit builds.
 
     Raises:
         FitConfigError: the model or the fit's torque reference disagrees with the MPC
@@ -247,7 +247,7 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
                               mpc_config=mpc_config)
         result.vaf_nonlinear = _vafs_of(trials, runs, settings.skip_periods)
         # the fast path checked at the final weights: its responses against the nonlinear
-        # loop's on the same inputs (issue 17: never trust an unchecked number)
+        # loop's on the same inputs (the fit reports how far its fast path can be trusted)
         mods = obj.responses(theta)
         result.vaf_fast_vs_nonlinear = {
             t.name or f'trial{i}': ({k: float('-inf') for k in HEAD_SIGNALS} if mods is None

@@ -39,7 +39,7 @@ class LinearClosedLoop:
     y = y1 + y2. F2 and G2 collect the quadratic terms of the plant step, the base input, the
     head outputs and the nonlinear MPC's policy (:func:`policy_hessian`): the policy's terms
     such as d^2 u / d a_x^2 rectify the perturbation into a slow drift that a stiff-less
-    closed loop (small angle weights) amplifies (issue 17).
+    closed loop (small angle weights) amplifies.
 
     Attributes:
         a, b, c, d: state-space matrices.

@@ -347,7 +347,7 @@ def policy_hessian(model: LinearModel, weights: MpcWeights, horizon: int,
     the linear cost term g_k = (mu1a_{k+1} . F'') z1b_k + (mu1b_{k+1} . F'') z1a_k, F'' the
     Hessian (:attr:`LinearModel.hj`) of the prediction step over z = [xj, tau, b] and mu the
     multipliers of its dynamics rows. Exact to second order for the converged MPC (the RTI
-    tracks it; measured 99.98 % VAF, issue 17).
+    tracks it; measured 99.98 % VAF, test_linearized.py).
 
     Args:
         active: indices into p whose second derivatives are wanted (default all 21; others

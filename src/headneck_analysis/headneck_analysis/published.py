@@ -269,7 +269,7 @@ def comparison_rows(readings: Sequence[PublishedFrf], model: Dict[str, np.ndarra
 
 
 F_REPORT = (0.3, 1.0, 2.5, 8.0)
-"""Frequencies (Hz) of the report's comparison table: the issue's closing-note frequencies."""
+"""Frequencies (Hz) of the report's comparison table (two decades of the readings, 0.3-8 Hz)."""
 
 
 def model_frf(freqs: Sequence[float], mpc_config: Optional[Path] = None,

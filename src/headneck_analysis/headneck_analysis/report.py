@@ -43,7 +43,7 @@ elsewhere (metrics, published, sickness, simulator).
 import argparse
 from pathlib import Path
 import sys
-from typing import Any, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import matplotlib
 import matplotlib.ticker
@@ -51,6 +51,7 @@ import numpy as np
 
 from headneck_analysis.experiment import read_csv, read_mcap, Trial
 from headneck_analysis.metrics import compare, Comparison, FRF_OBJECTIVES
+from headneck_analysis.sickness_cli import sickness_section
 from headneck_analysis.published import (
     comparison_rows, F_REPORT, load_published, model_frf, PublishedFrf, PublishedFrfError)
 from headneck_common.conventions import HEAD_UNITS
@@ -65,6 +66,12 @@ LABELS = {'x_rh': 'head x displacement rel. trunk', 'v_rh': 'head x velocity rel
 """Axis titles of the head signals."""
 
 FREQ_TICKS = (0.3, 0.5, 1.0, 2.0, 4.0, 8.0)
+MIN_OFFLINE_VAF = 95.0
+"""%, ours: a real-time trial whose head pitch or X_RH follows its own offline loop less than
+this did not keep up (lockstep gives 100 %, a quiet real-time run 100.0 %)."""
+EXIT_NOT_KEPT_UP = 3
+"""Exit code of ``report --bag`` for such a trial (as launch_trial's for one that missed too
+many deadlines)."""
 """Labelled frequency ticks, Hz (the paper's band edges; plain numbers, not 3x10^-1)."""
 
 
@@ -394,38 +401,27 @@ def bag_report(bag_path: Path, out: Path, experiment: Optional[Path] = None,
                      f'MPC of {"mpc.yaml" if mpc_config is None else mpc_config}, plant from '
                      'rest); lockstep trials match it to round-off.')
     ref, model = ref.slice(a, a + whole * p), model.slice(a, a + whole * p)
+    kept = None if experiment is not None else kept_up(compare(ref, model, skip_periods).vaf)
+    if kept is not None:
+        notes.append(f'**Did not keep up**: {kept}')
     path = write_report([(label or prof.name, ref, model)], out, skip_periods,
                         (ref_label, 'stack (bag)'), notes, published)
     with path.open('a', encoding='utf-8') as fh:
         fh.write('\n'.join(sickness_section(bag_path, out)) + '\n')
-    return path
+    return path, kept
 
 
-def sickness_section(bag_path: Path, out: Path) -> List[str]:
-    """Markdown lines of the motion sickness section of a recorded trial: head and trunk MSI
-    (6-DoF SVC IN1), MSDV_z and vomiting % (ISO 2631-1), head/trunk ratios; the MSI figure
-    and the per-step CSVs go to ``out/sickness/`` (headneck_analysis.sickness_cli.bag_sickness)."""
-    from headneck_analysis.sickness import SvcScheme
-    from headneck_analysis.sickness_cli import bag_sickness
-    lines = ['', '## Motion sickness (6-DoF SVC IN1; ISO 2631-1 MSDV_z)', '']
-    try:
-        s = bag_sickness(bag_path, out / 'sickness', SvcScheme())
-    except UserInputError as exc:   # the bag lacks what the sickness model needs
-        return lines + [f'Not computed: {one_line(exc)}']
-    ratio = s['head_trunk_ratio']
-
-    def fmt(v: Optional[float]) -> str:
-        return '-' if v is None else f'{v:.3g}'
-
-    lines += [f'IMUs from {s["source"]}; SVC step 0.01 s, published two-step start.', '',
-              '| IMU | MSI final % | MSI max % | MSDV_z m/s^1.5 | vomiting % |',
-              '|---|---|---|---|---|']
-    for name, v in (('head', s), ('trunk', s['trunk'])):
-        lines.append(f'| {name} | {v["msi_final_percent"]:.4g} | {v["msi_max_percent"]:.4g} | '
-                     f'{v["msdv_z"]:.4g} | {v["vomiting_percent"]:.4g} |')
-    lines += ['', f'Head/trunk ratio: MSI final {fmt(ratio["msi_final"])}, MSDV_z '
-              f'{fmt(ratio["msdv_z"])}.', '', 'MSI over time: `sickness/sickness.png`.']
-    return lines
+def kept_up(vaf: Dict[str, float]) -> Optional[str]:
+    """None if head pitch and X_RH follow the offline loop (VAF >= MIN_OFFLINE_VAF %), else
+    why not: the trial did not run as the model would (deadline misses, a late perturbation),
+    so its bag shows the stack's timing more than the model's response."""
+    low = {k: vaf[k] for k in ('pitch', 'x_rh') if not vaf[k] >= MIN_OFFLINE_VAF}
+    if not low:
+        return None
+    return (', '.join(f'{k} VAF {v:.1f} %' for k, v in low.items()) + f' against the offline '
+            f'loop (< {MIN_OFFLINE_VAF:g} %): the bag does not show the model\'s response to '
+            'its perturbation (deadline misses: repeat the trial on a quieter machine or in '
+            'lockstep; or the trial ran other MPC settings: give them with --mpc-config)')
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -465,12 +461,15 @@ def _run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         if args.model is not None:
             p.error('--model and --bag exclude each other (the bag is the model)')
         try:
-            path = bag_report(args.bag, args.out, args.experiment, args.profile, args.label,
-                              args.skip_periods, published, args.mpc_config)
+            path, kept = bag_report(args.bag, args.out, args.experiment, args.profile,
+                                    args.label, args.skip_periods, published, args.mpc_config)
         except (ValueError, RuntimeError) as exc:
             print(f'report: {one_line(exc)}', file=sys.stderr)
             return 2
         print(f'wrote {path}')
+        if kept is not None:
+            print(f'report: did not keep up: {kept} (exit {EXIT_NOT_KEPT_UP})', file=sys.stderr)
+            return EXIT_NOT_KEPT_UP
         return 0
     if args.experiment is None or args.model is None:
         p.error('give --bag, or both --experiment and --model')

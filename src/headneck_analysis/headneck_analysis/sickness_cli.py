@@ -41,9 +41,9 @@ from headneck_analysis import sickness as sk
 from headneck_common.csvio import read_table
 from headneck_common.bag_reader import mcap_files, read_decoded
 from headneck_common.conventions import (
-    HEAD_IMU_TOPIC, JOINT_STATES_TOPIC, ODOM_TOPIC, PERTURBATION_TOPIC, TORQUE_CMD_TOPIC,
-    TRUNK_IMU_TOPIC)
-from headneck_common.user_input import run_cli, UserInputError
+    HEAD_IMU_TOPIC, JOINT_STATES_TOPIC, ODOM_TOPIC, PERTURBATION_TOPIC, PLANT_START_TOPIC,
+    TORQUE_CMD_TOPIC, TRUNK_IMU_TOPIC)
+from headneck_common.user_input import one_line, run_cli, UserInputError
 
 CSV_COLUMNS: Tuple[str, ...] = ('t', 'fx', 'fy', 'fz', 'wx', 'wy', 'wz')
 """Required IMU CSV columns."""
@@ -141,16 +141,24 @@ def write_result_csv(path: Path, res: sk.SvcResult) -> Path:
 # -- bags ---------------------------------------------------------------------------------------
 
 def _stamp(msg) -> int:
-    st = msg.header.stamp
+    st = msg.stamp if hasattr(msg, 'stamp') else msg.header.stamp   # std_msgs/Header itself
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
 def _read(bag: Path, topics: Sequence[str]) -> Dict[str, Dict[int, object]]:
     """Messages by header stamp (ns) of each of ``topics``
-    (:func:`headneck_common.bag_reader.read_decoded`)."""
+    (:func:`headneck_common.bag_reader.read_decoded`), from tick 0 on: a bag with the plant's
+    latched /headneck/plant_start (tick 0's stamp) loses the start gate's copies of x_0 and
+    the player's pre-roll, stamped before it."""
     out: Dict[str, Dict[int, object]] = {t: {} for t in topics}
-    for topic, _, msg in read_decoded(bag, topics):
-        out[topic][_stamp(msg)] = msg
+    t0 = None
+    for topic, _, msg in read_decoded(bag, [*topics, PLANT_START_TOPIC]):
+        if topic == PLANT_START_TOPIC:
+            t0 = _stamp(msg)
+        else:
+            out[topic][_stamp(msg)] = msg
+    if t0 is not None:
+        out = {t: {s: m for s, m in v.items() if s >= t0} for t, v in out.items()}
     return out
 
 
@@ -269,6 +277,31 @@ def bag_sickness(bag: Path, out: Path, scheme: sk.SvcScheme) -> Dict[str, object
         'msdv_z': _ratio(figs['head']['msdv_z'], figs['trunk']['msdv_z'])}
     summary['source'] = source
     return summary
+
+
+def sickness_section(bag_path: Path, out: Path) -> List[str]:
+    """Markdown lines of the motion sickness section of a recorded trial: head and trunk MSI
+    (6-DoF SVC IN1), MSDV_z and vomiting % (ISO 2631-1), head/trunk ratios; the MSI figure
+    and the per-step CSVs go to ``out/sickness/`` (:func:`bag_sickness`)."""
+    lines = ['', '## Motion sickness (6-DoF SVC IN1; ISO 2631-1 MSDV_z)', '']
+    try:
+        s = bag_sickness(bag_path, out / 'sickness', sk.SvcScheme())
+    except UserInputError as exc:   # the bag lacks what the sickness model needs
+        return lines + [f'Not computed: {one_line(exc)}']
+    ratio = s['head_trunk_ratio']
+
+    def fmt(v: Optional[float]) -> str:
+        return '-' if v is None else f'{v:.3g}'
+
+    lines += [f'IMUs from {s["source"]}; SVC step 0.01 s, published two-step start.', '',
+              '| IMU | MSI final % | MSI max % | MSDV_z m/s^1.5 | vomiting % |',
+              '|---|---|---|---|---|']
+    for name, v in (('head', s), ('trunk', s['trunk'])):
+        lines.append(f'| {name} | {v["msi_final_percent"]:.4g} | {v["msi_max_percent"]:.4g} | '
+                     f'{v["msdv_z"]:.4g} | {v["vomiting_percent"]:.4g} |')
+    lines += ['', f'Head/trunk ratio: MSI final {fmt(ratio["msi_final"])}, MSDV_z '
+              f'{fmt(ratio["msdv_z"])}.', '', 'MSI over time: `sickness/sickness.png`.']
+    return lines
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

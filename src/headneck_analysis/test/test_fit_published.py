@@ -20,7 +20,7 @@ pytestmark = pytest.mark.unit
 
 IDENTIFIED = ('q_lower_pitch', 'qd_lower_pitch', 'tau_lower_pitch')
 """Weights the readings pin down (the others move freely along flat directions or sit on the
-search bounds: see the fit's at_bounds and the README)."""
+search bounds: see the fit's at_bounds and docs/science.md)."""
 
 
 @pytest.fixture(scope='module')

@@ -73,7 +73,7 @@ def test_fit_recovers_vaf_on_held_out_trials(setup, tmp_path):
     assert not np.allclose(fit_trials[0].d, held_out[0].d)
     vafs = confirm_nonlinear(w, held_out, controller='linear', workers=1)
     ceiling = 100.0 / (1.0 + 10 ** (-SNR_DB / 10))
-    for name, v in vafs.items():  # the issue's done-when: >= 95 % on held-out trials
+    for name, v in vafs.items():  # the fit's acceptance: >= 95 % on held-out trials
         assert v['x_rh'] >= 95.0, (name, v)
         assert v['pitch'] >= 95.0, (name, v)
         # sanity: nobody beats the noise (0.5 % margin: variance estimate of 2 periods)
@@ -117,8 +117,8 @@ def test_fit_yaml_loads():
 
 
 def test_fit_takes_horizon_and_dt_from_the_mpc_config(setup, tmp_path, monkeypatch):
-    # Issue 10: the fit hard-coded horizon 25 and the default dt/substeps; it must build its
-    # controllers from the MPC settings file (here horizon 12, substeps 2).
+    # The fit builds its controllers from the MPC settings file, not from built-in horizon,
+    # dt and substeps (here horizon 12, substeps 2).
     from headneck_common.resources import config_path
     import headneck_analysis.fit_objective as fit_objective
     import headneck_analysis.fitting as fitting
@@ -162,7 +162,7 @@ def test_minimax_counts_nan_evaluations_and_keeps_them_out_of_the_jacobian():
     settings = FitSettings(minimax_maxiter=20, fd_step=1e-3, workers=1)
     theta0 = np.array([0.0, 0.05 - 0.5e-3])   # forward step in theta[1] lands in the NaN region
     with warnings.catch_warnings():
-        warnings.simplefilter('error', RuntimeWarning)   # the issue's 'invalid value' warning
+        warnings.simplefilter('error', RuntimeWarning)   # e.g. numpy's 'invalid value' warning
         theta, counts = _minimax(_HalfNanObjective(), theta0, [(-1.0, 1.0), (-1.0, 1.0)],
                                  settings, None, False)
     assert counts['minimax_failed'] >= 1
@@ -189,7 +189,7 @@ def test_failed_fast_evaluations_are_caught_and_flagged(setup, monkeypatch):
 
 
 def test_ga_objective_angles_is_the_default_and_sees_only_the_angle():
-    # Issue 14: the paper's GA minimises the RMSE of the angles; 'signals' (ours) the mean
+    # The paper's GA minimises the RMSE of the angles; 'signals' (ours) the mean
     # normalised RMSE of all four head signals. A wrong head x must not move 'angles'.
     from headneck_analysis.experiment import Trial
     from headneck_analysis.fitting import FastObjective, GA_OBJECTIVES

@@ -126,10 +126,10 @@ def test_gravity_reference_keeps_upright_at_rest(model):
     assert abs(y_0[-1, 2]) > 1e-3     # pitch offset after 10 s, rad
 
 
-ISSUE17 = {'q_lower_pitch': 3.0e3, 'qd_lower_pitch': 2.5e4, 'qd_upper_pitch': 1.5e4,
-           'tau_lower_pitch': 1.0e3, 'tau_upper_pitch': 3.0e1}
-"""Issue 17's subject (q_upper_pitch at the paper's 9.5e4): first-order fast path 36 % pitch
-VAF against the RTI loop at 0.7 m/s^2."""
+SOFT_SUBJECT = {'q_lower_pitch': 3.0e3, 'qd_lower_pitch': 2.5e4, 'qd_upper_pitch': 1.5e4,
+                'tau_lower_pitch': 1.0e3, 'tau_upper_pitch': 3.0e1}
+"""A soft subject (q_upper_pitch at the paper's 9.5e4): first-order fast path 36 % pitch VAF
+against the RTI loop at 0.7 m/s^2."""
 
 BOX_CORNERS = ((-1, -1, -1, -1, -1), (1, -1, -1, -1, 1), (-1, 1, 1, 1, 1), (1, 1, 1, 1, 1),
                (-1, 1, 1, -1, 1))
@@ -146,7 +146,7 @@ def test_policy_hessian_matches_converged_mpc(dyn, model):
     from dataclasses import replace
     from headneck_analysis.linearized import policy_hessian
     from headneck_analysis.mpc_adapter import default_settings, weight_fields
-    w = MpcWeights.from_dict(ISSUE17)
+    w = MpcWeights.from_dict(SOFT_SUBJECT)
     s = replace(default_settings(), feedback_budget_ms=float('inf'), converged_tol=1e-12,
                 **{a: tuple(v) for a, v in weight_fields(w).items()})
     conv = converged.ConvergedController(s, dyn)
@@ -165,10 +165,10 @@ def test_policy_hessian_matches_converged_mpc(dyn, model):
 
 @pytest.mark.timeout(120)
 def test_second_order_fast_path_matches_rti_over_the_search_box(dyn, model):
-    # Issue 17: over weight sets spanning the fit's search box, the fast path (second order)
+    # Over weight sets spanning the fit's search box, the fast path (second order)
     # and the nonlinear RTI closed loop agree to >= 99 % VAF on X_RH and head pitch, at the
     # fit's amplitude (0.7 m/s^2 RMS, 0.3-3 Hz, 5 s). Measured >= 99.97 % everywhere; the
-    # first-order (LTI) path reaches only 57 % pitch at the issue's subject here.
+    # first-order (LTI) path reaches only 57 % pitch at SOFT_SUBJECT here.
     pytest.importorskip('headneck_mpc.solver')
     from headneck_analysis.fitting import DEFAULT_PARAMETERS
     from headneck_analysis.linearized import PAPER_WEIGHTS
@@ -177,8 +177,8 @@ def test_second_order_fast_path_matches_rti_over_the_search_box(dyn, model):
     ctrl = rti_controller(dyn)
     d = Multisine(3.0, f_min=0.3, period=10.0, periods=1, rms=0.7, lines=12).samples(0.005)
     d = d[:1000]
-    sets = [ISSUE17] + [{p: PAPER_WEIGHTS[p] * 10 ** (1.5 * s)
-                         for p, s in zip(DEFAULT_PARAMETERS, sg)} for sg in BOX_CORNERS]
+    sets = [SOFT_SUBJECT] + [{p: PAPER_WEIGHTS[p] * 10 ** (1.5 * s)
+                              for p, s in zip(DEFAULT_PARAMETERS, sg)} for sg in BOX_CORNERS]
     skip = 200   # leave out the first second (start-up from rest)
     for i, values in enumerate(sets):
         w = MpcWeights.from_dict(values)

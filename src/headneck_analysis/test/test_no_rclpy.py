@@ -1,4 +1,4 @@
-"""headneck_analysis imports no rclpy, directly or through what it imports (issue 12).
+"""headneck_analysis imports no rclpy, directly or through what it imports.
 
 A fresh interpreter sets ``sys.modules['rclpy'] = None`` (any ``import rclpy``, also of a
 submodule, then raises ImportError) and imports every module of the package, then runs every

@@ -148,7 +148,7 @@ def test_report_published_only_writes_table_and_figure(tmp_path, capsys):
 
 
 def test_report_compares_bodies_in_one_figure_and_table(tmp_path):
-    # issue 14: the default (C0/C1) body and the two-rod body of the paper's text, side by
+    # The default (C0/C1) body and the two-rod body of the paper's text, side by
     # side on the readings, the two-rod body with its own fitted weights (BODY:WEIGHTS) and
     # with the default weights, which do not stabilise it: listed as unstable, not dropped
     from headneck_common.resources import config_path
@@ -201,7 +201,7 @@ def test_trial_report_overlays_the_readings(tmp_path):
 
 
 def test_the_default_weights_respond_with_the_published_magnitude():
-    """config/mpc.yaml (issue 14: weights fitted to the published readings, the default): its
+    """config/mpc.yaml (the default: weights fitted to the published readings): its
     linearized head pitch and X_RH gains lie within a factor 1.7 of the Happee 2017 readings
     at 0.3, 1, 2.5 and 8 Hz (measured ratios 0.64-1.15), where the paper's weights
     (config/mpc_paper.yaml) are 30-100x too small."""

@@ -4,7 +4,7 @@ import pytest
 
 from headneck_analysis.experiment import write_csv
 from headneck_analysis.linear_loop import LinearMpcController
-from headneck_analysis.report import main
+from headneck_analysis.report import EXIT_NOT_KEPT_UP, main
 from headneck_analysis.simulator import simulate
 from headneck_analysis.synthetic import add_noise, Multisine
 from headneck_plant.dynamics import Dynamics
@@ -127,16 +127,17 @@ def test_report_reference_runs_the_trials_mpc_settings(tmp_path):
     bag.mkdir()
     _write_bag(bag / 'bag_0.mcap', res, dyn)
 
-    def pitch_vaf(*extra: str) -> float:
+    def pitch_vaf(*extra: str, code: int = 0) -> float:
         out = tmp_path / f'rep{len(extra)}'
         assert main(['--bag', str(bag), '--profile', str(prof_path), '--out', str(out),
-                     *extra]) == 0
+                     *extra]) == code
         md = (out / 'report.md').read_text()
+        assert ('**Did not keep up**' in md) == (code == EXIT_NOT_KEPT_UP)
         row = [ln for ln in md.splitlines() if ln.startswith('| short_ap |')][0]
         return float(row.strip('|').split('|')[3])
 
     assert pitch_vaf('--mpc-config', str(paper)) >= 99.9
-    assert pitch_vaf() < 90.0
+    assert pitch_vaf(code=EXIT_NOT_KEPT_UP) < 90.0   # the default settings: flagged, exit 3
 
 
 def test_match_profile_finds_the_installed_profile_and_its_offset():

@@ -1,6 +1,8 @@
-"""Live inspection: ``topic list [-t] [-c]``, ``topic echo TOPIC``, ``topic hz TOPIC``.
+"""Live inspection: ``topic list [-t] [-c]``, ``topic echo TOPIC``, ``topic hz TOPIC``,
+``topic info TOPIC [-v]``.
 
-What ``ros2 topic list/echo/hz`` give, for a ROS install without ros2cli. Works on any topic of
+What ``ros2 topic list/echo/hz/info`` give, for a ROS install without ros2cli (``ros2 topic``
+runs this through :mod:`headneck_bringup.ros2_verbs` there). Works on any topic of
 the current ROS_DOMAIN_ID from another process (it discovers the graph itself; there is no
 daemon, so each command first waits ``--spin-time`` s for discovery).
 
@@ -74,6 +76,20 @@ def format_message(msg: Any, indent: int = 0) -> str:
     return '\n'.join(line for line in lines if line)
 
 
+def format_info(topic: str, types: Sequence[str], publishers: Sequence[str],
+                subscriptions: Sequence[str], verbose: bool = False) -> str:
+    """``ros2 topic info`` text: the type, the publisher and subscription counts and, with
+    ``verbose``, each endpoint's description (``publishers``, ``subscriptions``: one text per
+    endpoint, rclpy's ``str(TopicEndpointInfo)``: node, type, endpoint kind, GID, QoS)."""
+    type_text = types[0] if len(types) == 1 else str(list(types))
+    if not verbose:
+        return (f'Type: {type_text}\nPublisher count: {len(publishers)}\n'
+                f'Subscription count: {len(subscriptions)}')
+    parts = [f'Type: {type_text}', f'Publisher count: {len(publishers)}', *publishers,
+             f'Subscription count: {len(subscriptions)}', *subscriptions]
+    return '\n\n'.join(p.rstrip('\n') for p in parts)
+
+
 def _scalar(v: Any) -> str:
     if isinstance(v, str):
         return repr(v)
@@ -142,6 +158,20 @@ def cmd_list(node, args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_info(node, args: argparse.Namespace) -> int:
+    """``topic info TOPIC [-v]``; exit 1 (``Unknown topic``) if the graph does not have it."""
+    _spin_for(node, args.spin_time)
+    types = dict(node.get_topic_names_and_types()).get(args.topic)
+    if not types:
+        print(f"Unknown topic '{args.topic}'", file=sys.stderr)
+        return 1
+    pubs = node.get_publishers_info_by_topic(args.topic)
+    subs = node.get_subscriptions_info_by_topic(args.topic)
+    print(format_info(args.topic, list(types), [str(i) for i in pubs],
+                      [str(i) for i in subs], args.verbose))
+    return 0
+
+
 def cmd_echo(node, args: argparse.Namespace) -> int:
     import rclpy
     from headneck_bag.bag import message_class
@@ -206,6 +236,12 @@ def parser() -> argparse.ArgumentParser:
     ls.add_argument('--spin-time', type=float, default=2.0,
                     help='discovery wait before listing (s); ours: Fast DDS localhost discovery '
                     'of a new process takes up to ~1.5 s here')
+    inf = sub.add_parser('info', help='type and endpoint counts of a topic')
+    inf.add_argument('topic')
+    inf.add_argument('-v', '--verbose', action='store_true',
+                     help='every endpoint: node, type, GID, QoS')
+    inf.add_argument('--spin-time', type=float, default=2.0,
+                     help='discovery wait before answering (s); as for list')
     ec = sub.add_parser('echo', help='print messages of a topic')
     ec.add_argument('topic')
     ec.add_argument('-n', type=int, default=0, help='stop after N messages (0: never)')
@@ -226,7 +262,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Optional[List[str]] = None) -> None:
     """Entry point ``topic``."""
     args = parser().parse_args(argv)
-    if args.command in ('echo', 'hz') and not args.topic.startswith('/'):
+    if args.command in ('echo', 'hz', 'info') and not args.topic.startswith('/'):
         args.topic = '/' + args.topic
     if args.command == 'hz' and args.window < 2:
         raise SystemExit('--window: at least 2 messages')
@@ -237,7 +273,8 @@ def main(argv: Optional[List[str]] = None) -> None:
     node = None
     try:
         node = _node(f'topic_{args.command}')
-        code = {'list': cmd_list, 'echo': cmd_echo, 'hz': cmd_hz}[args.command](node, args)
+        code = {'list': cmd_list, 'echo': cmd_echo, 'hz': cmd_hz,
+                'info': cmd_info}[args.command](node, args)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     finally:

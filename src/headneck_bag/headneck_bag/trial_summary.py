@@ -23,7 +23,7 @@ import numpy as np
 from headneck_common.bag_reader import read_decoded
 from headneck_common.conventions import (
     DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, PERTURBATION_TOPIC, PLANT_START_TOPIC,
-    TICK_STATUS_TOPIC, TORQUE_CMD_TOPIC)
+    TICK_FRESH, TICK_STATUS_TOPIC, TORQUE_CMD_TOPIC)
 
 TICK_TOPICS = (JOINT_STATES_TOPIC, TORQUE_CMD_TOPIC, PERTURBATION_TOPIC)
 """Per-tick topics the summary counts from t0: states, commands, perturbations."""
@@ -34,7 +34,7 @@ PLANT_STATUS = 'plant_node: plant'
 MPC_STATUS = 'headneck_mpc: controller'
 """Name of the MPC's DiagnosticStatus (headneck_mpc.mpc_node)."""
 OPTIONAL_PLANT_COUNTERS = ('policy_ticks', 'held_ticks')
-"""Counters of the policy-following plant (issue 11): ticks that applied the MPC's published
+"""Counters of the policy-following plant: ticks that applied the MPC's published
 policy, and ticks that held the last torque. Shown only when the plant's diagnostics have them
 (older plants do not)."""
 
@@ -57,8 +57,10 @@ class TrialNumbers:
         ticks_covered: per tick topic, how many of the ticks k = 0..n-1 have a message
             stamped t0 + k dt.
         tick_sources: from /headneck/tick_status, how many of the ticks k = 0..n-1 applied a
-            fresh command, the MPC's policy or a held torque (source -> ticks; empty when the
-            bag has no tick status).
+            fresh command, the MPC's policy or a held torque (source -> ticks). The plant
+            sends a status for every tick or (its default) only for the ticks without a
+            fresh command: then the other ticks are counted ``fresh``. Empty without the
+            plant's diagnostics and statuses.
     """
 
     messages: Dict[str, int] = field(default_factory=dict)
@@ -189,6 +191,10 @@ def read_trial(bag_dir: os.PathLike) -> TrialNumbers:
         for stamp in grid.tolist():
             if stamp in sources:
                 out.tick_sources[sources[stamp]] = out.tick_sources.get(sources[stamp], 0) + 1
+        if TICK_FRESH not in out.tick_sources and out.plant:
+            # statuses only for the ticks without a fresh command (tick_status_every false):
+            # every other tick of the run applied its fresh command
+            out.tick_sources[TICK_FRESH] = out.ticks_run - sum(out.tick_sources.values())
     return out
 
 

@@ -1,4 +1,4 @@
-"""topic list/echo/hz from another process against an in-test 200 Hz publisher."""
+"""topic list/echo/hz/info from another process against an in-test 200 Hz publisher."""
 
 import subprocess
 import sys
@@ -11,7 +11,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from headneck_bag.inspect import format_message, rate_stats
+from headneck_bag.inspect import format_info, format_message, rate_stats
 
 RATE = 200.0  # Hz, as the plant
 
@@ -34,6 +34,17 @@ def test_format_message_readable():
     m.header.frame_id = 'trunk'
     text = format_message(m)
     assert "frame_id: 'trunk'" in text and 'position: [1.5]' in text and 'sec: 0' in text
+
+
+@pytest.mark.unit
+def test_format_info_as_ros2_topic_info():
+    assert format_info('/x', ['std_msgs/msg/Header'], ['p'], []) == (
+        'Type: std_msgs/msg/Header\nPublisher count: 1\nSubscription count: 0')
+    text = format_info('/x', ['a/msg/A', 'b/msg/B'], ['Node name: p\n'], ['Node name: s'],
+                       verbose=True)
+    assert text.split('\n\n') == [
+        "Type: ['a/msg/A', 'b/msg/B']", 'Publisher count: 1', 'Node name: p',
+        'Subscription count: 1', 'Node name: s']
 
 
 @pytest.fixture
@@ -98,3 +109,15 @@ def test_list_echo_hz(publisher):
 def test_echo_unknown_topic_fails_clearly(publisher):
     r = _run(publisher, 'echo', '/nosuch', '--once', '--timeout', '1')
     assert r.returncode != 0 and '/nosuch' in r.stderr
+
+
+@pytest.mark.node
+@pytest.mark.process
+def test_info_counts_the_endpoints(publisher):
+    r = _run(publisher, 'info', 'headneck/joint_states', '-v', '--spin-time', '3')
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith('Type: sensor_msgs/msg/JointState\n\nPublisher count: 1\n\n')
+    assert 'Node name: inspect_test_pub' in r.stdout and 'Reliability: RELIABLE' in r.stdout
+    assert 'Subscription count: 0' in r.stdout
+    r = _run(publisher, 'info', '/nosuch', '--spin-time', '0.5')
+    assert (r.returncode, r.stderr) == (1, "Unknown topic '/nosuch'\n")

@@ -15,7 +15,7 @@ from rclpy.serialization import serialize_message
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 from sensor_msgs.msg import JointState
 
-from headneck_bag import bag, live_bridge
+from headneck_bag import bag, live_bridge, live_tf
 from headneck_bag.live_client import FoxgloveClient, SUBPROTOCOL
 
 pytestmark = pytest.mark.unit
@@ -133,23 +133,23 @@ def test_diagnostic_values_without_server():
 # ---------------------------------------------------------------------------------------------
 
 def test_transforms_from_the_plants_poses():
-    t = live_bridge.odometry_transform(serialize_message(_odom(3)))
+    t = live_tf.odometry_transform(serialize_message(_odom(3)))
     assert (t.sec, t.nanosec, t.parent, t.child) == (103, 15_000_000, 'world', 'trunk')
     assert t.translation == (0.1 * 3, -0.2, 1.5)      # the float64s as serialized
     assert t.rotation == (0.0, 0.6, 0.0, 0.8)
-    h = live_bridge.pose_stamped_transform(serialize_message(_head_pose(2)), 'head')
+    h = live_tf.pose_stamped_transform(serialize_message(_head_pose(2)), 'head')
     assert (h.sec, h.nanosec, h.parent, h.child) == (7, 2, 'trunk', 'head')
     assert h.translation == (0.04, 0.0, 0.25) and h.rotation == (0.28, 0.0, 0.0, 0.96)
     # big-endian CDR (another writer) decodes the same
     odom = STORE.deserialize_cdr(serialize_message(_odom(3)), 'nav_msgs/msg/Odometry')
     big = STORE.serialize_cdr(odom, 'nav_msgs/msg/Odometry', little_endian=False)
-    assert big[1] == 0 and live_bridge.odometry_transform(big) == t
+    assert big[1] == 0 and live_tf.odometry_transform(big) == t
 
 
 def test_tf_message_decodes_with_rosbags_and_mcap_ros2():
-    ts = [live_bridge.Transform(5, 6, 'world', 'trunk', (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0)),
-          live_bridge.Transform(7, 8, 'trunk', 'head', (0.1, 0.0, 0.2), (0.5, 0.5, 0.5, 0.5))]
-    data = live_bridge.encode_tf_message(ts)
+    ts = [live_tf.Transform(5, 6, 'world', 'trunk', (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0)),
+          live_tf.Transform(7, 8, 'trunk', 'head', (0.1, 0.0, 0.2), (0.5, 0.5, 0.5, 0.5))]
+    data = live_tf.encode_tf_message(ts)
     msg = STORE.deserialize_cdr(data, 'tf2_msgs/msg/TFMessage')
     assert len(msg.transforms) == 2
     a, b = msg.transforms
@@ -158,16 +158,16 @@ def test_tf_message_decodes_with_rosbags_and_mcap_ros2():
     assert (a.transform.translation.x, a.transform.translation.z) == (1.0, 3.0)
     assert (b.child_frame_id, b.transform.rotation.w) == ('head', 0.5)
     # decoders built from our schema text, as Foxglove builds them
-    dec = generate_dynamic('tf2_msgs/msg/TFMessage', live_bridge.tf_definition())
+    dec = generate_dynamic('tf2_msgs/msg/TFMessage', live_tf.tf_definition())
     got = dec['tf2_msgs/msg/TFMessage'](data)
     assert got.transforms[1].header.frame_id == 'trunk'
     assert got.transforms[1].transform.translation.z == 0.2
-    assert STORE.deserialize_cdr(live_bridge.encode_tf_message([]),
+    assert STORE.deserialize_cdr(live_tf.encode_tf_message([]),
                                  'tf2_msgs/msg/TFMessage').transforms == []
 
 
 def test_tf_builder_counts_bad_payloads():
-    tf = live_bridge.TfBuilder()
+    tf = live_tf.TfBuilder()
     assert tf.tf_for(JS, serialize_message(_joint_state(1))) is None
     good = tf.tf_for('/headneck/head_pose', serialize_message(_head_pose(1)))
     msg = STORE.deserialize_cdr(good, 'tf2_msgs/msg/TFMessage')
@@ -175,6 +175,12 @@ def test_tf_builder_counts_bad_payloads():
     assert tf.tf_for('/trunk/odom', serialize_message(_odom(1))[:40]) is None
     assert tf.tf_for('/trunk/odom', b'\x07\x00\x00\x00') is None
     assert (tf.sent, tf.errors) == (1, 2) and tf.last_error.startswith('/trunk/odom: ')
+
+
+def test_live_bridge_re_exports_the_tf_names():
+    for name in ('CdrError', 'CdrReader', 'encode_tf_message', 'TF_TOPIC', 'TfBuilder',
+                 'Transform'):
+        assert getattr(live_bridge, name) is getattr(live_tf, name)
 
 
 # ---------------------------------------------------------------------------------------------

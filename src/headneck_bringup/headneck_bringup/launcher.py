@@ -29,8 +29,10 @@ per mode and the wiring to check. The launcher
    ``DEAD_NODE_GRACE`` after the MPC or player died (a dead recorder is reported, the trial
    runs on and its bag is repaired),
 6. prints a summary (node exit codes, ticks and deadline misses from the plant's
-   /diagnostics, messages per topic in the bag, lockstep speed-up) and exits non-zero if a node
-   died or failed, and every node's resident memory at tick 0 and at the end.
+   /diagnostics, messages per topic in the bag, lockstep speed-up, every node's resident
+   memory at tick 0 and at the end and its CPU share over the run) and exits 1 if a node died
+   or failed, 3 if a real-time run missed more deadlines than ``max_deadline_misses``
+   (``--max-deadline-misses``), 0 otherwise.
 
 Parameter values in the stack may use placeholders (:mod:`headneck_bringup.plan`).
 """
@@ -63,6 +65,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--realtime-scheduling', choices=('on', 'off'),
                    help='override stack.realtime_scheduling (SCHED_FIFO priorities, mlockall)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p.add_argument('--max-deadline-misses', type=float, metavar='FRACTION',
+                   help='override stack.max_deadline_misses: a real-time run with more '
+                   'deadline misses than this fraction ends with exit 3 (1 = never)')
     p.add_argument('--live', action='store_true',
                    help='also serve the run to Foxglove (live_view node, stack.live; prints '
                    'the ws:// URL to open)')
@@ -100,6 +105,11 @@ def main(argv: Optional[List[str]] = None) -> None:
                 raise StackError(f'--live-port {problem}')
         if plan.bag_dir is not None and plan.bag_dir.exists() and any(plan.bag_dir.iterdir()):
             raise StackError(f'--bag-dir {plan.bag_dir}: exists and is not empty')
+        if args.max_deadline_misses is not None:
+            if not args.max_deadline_misses >= 0:
+                raise StackError(f'--max-deadline-misses {args.max_deadline_misses}: must be '
+                                 '>= 0')
+            stack.max_deadline_misses = args.max_deadline_misses
         if args.realtime_scheduling is not None:
             stack.realtime_scheduling = args.realtime_scheduling == 'on'
     except StackError as exc:

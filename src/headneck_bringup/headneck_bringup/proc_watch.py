@@ -84,6 +84,39 @@ def cpu_shares(before: Mapping[int, Tuple[str, int]], after: Mapping[int, Tuple[
     return sorted(out, key=lambda s: (-s.share, s.pid))
 
 
+@dataclass
+class CpuShares:
+    """Each process's CPU time over a run: :meth:`start` at tick 0, :meth:`sample` during the
+    run (the last sample is the end); shares in % of one CPU. ROS-free (times passed in)."""
+
+    clk_tck: int = CLK_TCK
+    _t0: Optional[float] = None
+    _t1: Optional[float] = None
+    _first: Dict[str, int] = field(default_factory=dict)
+    _last: Dict[str, int] = field(default_factory=dict)
+
+    def start(self, now: float, ticks: Mapping[str, int]) -> None:
+        """Tick 0: ``ticks`` = CPU clock ticks by name, ``now`` monotonic s."""
+        self._t0, self._first = now, dict(ticks)
+
+    def sample(self, now: float, ticks: Mapping[str, int]) -> None:
+        """A later reading (names that are gone keep their last one)."""
+        self._t1 = now
+        self._last.update(ticks)
+
+    def shares(self) -> Dict[str, float]:
+        """% of one CPU per name over [start, last sample]; empty before two readings."""
+        if self._t0 is None or self._t1 is None or self._t1 <= self._t0:
+            return {}
+        span = (self._t1 - self._t0) * self.clk_tck
+        return {k: 100.0 * (self._last[k] - v) / span for k, v in self._first.items()
+                if k in self._last}
+
+    def seconds(self) -> float:
+        """Length of the measured span, s (0 before two readings)."""
+        return 0.0 if self._t0 is None or self._t1 is None else self._t1 - self._t0
+
+
 def rss_bytes(pid: int, proc: str = '/proc') -> Optional[int]:
     """Resident set size of ``pid`` (bytes), None if it is gone."""
     try:
@@ -176,9 +209,9 @@ class WarmStart:
 # ---------------------------------------------------------------------------------------------
 
 LOAD_WARN_RATE = 0.05
-"""Deadline-miss fraction over the last second above which the launcher warns (issue 11)."""
+"""Deadline-miss fraction over the last second above which the launcher warns."""
 LOAD_WARN_WINDOW = 1.0
-"""s, the miss-rate window (issue 11: the last second)."""
+"""s, the miss-rate window (the last second)."""
 LOAD_WARN_PERIOD = 5.0
 """s, our choice: at most one load warning this often."""
 LOAD_PROBE = 0.5

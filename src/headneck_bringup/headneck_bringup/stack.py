@@ -172,7 +172,10 @@ class Stack:
         duration: trial length (s) or None (= profile length).
         profile: perturbation profile spec for the player.
         output_dir: parent of the default bag directory.
-        startup_timeout: deadline for the graph match (s).
+        startup_timeout: s without a sign of progress (a node's start-up status, one more
+            topic matched) before the start-up fails.
+        max_deadline_misses: real time: a run whose fraction of deadline misses is above
+            this did not keep up (its exit code says so: EXIT_NOT_KEPT_UP).
         shutdown_timeout: wait per escalation step when stopping (s).
         environment: extra environment of every node process.
         record: whether the recorder runs; record_topics, record_parameters,
@@ -195,6 +198,7 @@ class Stack:
     output_dir: Path = Path('runs')
     startup_timeout: float = 60.0
     shutdown_timeout: float = 10.0
+    max_deadline_misses: float = 0.01
     environment: Dict[str, str] = field(default_factory=dict)
     record: bool = True
     record_topics: List[str] = field(default_factory=list)
@@ -401,6 +405,8 @@ def load_stack(path: os.PathLike) -> Stack:
     st.output_dir = Path(f.get('output_dir', str(st.output_dir), str))
     st.startup_timeout = f.get('startup_timeout', st.startup_timeout, float, low=0.0)
     st.shutdown_timeout = f.get('shutdown_timeout', st.shutdown_timeout, float, low=0.0)
+    st.max_deadline_misses = f.get('max_deadline_misses', st.max_deadline_misses, float,
+                                   low=0.0)
     env = f.get('environment', {}, dict)
     stack_dir = str(path.resolve().parent)
     st.environment = {str(k): str(v).replace('${stack_dir}', stack_dir)

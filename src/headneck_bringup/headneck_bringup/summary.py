@@ -19,6 +19,8 @@ from headneck_bringup.processes import tail
 EXIT_OK = 0
 EXIT_NODE_FAILED = 1
 EXIT_BAD_INPUT = 2
+EXIT_NOT_KEPT_UP = 3
+"""The trial ran to its end but missed more deadlines than the stack's max_deadline_misses."""
 EXIT_INTERRUPTED = 130
 """Exit codes: 130 = 128 + SIGINT, the shell convention for Ctrl-C."""
 
@@ -104,6 +106,16 @@ def print_summary(trial, code: int, t_run: Optional[float], t_end: float) -> int
             f'{k} {trial.rss_start[k] * mb:.1f} -> {trial.rss_end[k] * mb:.1f}'
             if trial.rss_start.get(k) and trial.rss_end.get(k) else f'{k} ?'
             for k in trial.rss_start))
+    shares = trial.cpu.shares()
+    if shares:
+        print(f'  CPU over the run ({trial.cpu.seconds():.0f} s, % of one CPU): '
+              + ', '.join(f'{k} {v:.0f}' for k, v in shares.items())
+              + f'; sum {sum(shares.values()):.0f} %')
+    if trial.plan.mode == 'realtime' and code == EXIT_OK and not trial.failures:
+        plant = (diagnostic_numbers(numbers.plant) if numbers is not None and numbers.plant
+                 else next((v for v in trial.diag.values() if pick(v, 'deadline') is not None),
+                           {}))
+        code = kept_up(plant, trial.plan.stack.max_deadline_misses)
     if trial.load_warnings:
         print(f'  load warnings: {trial.load_warnings} (deadline misses > '
               f'{100 * LOAD_WARN_RATE:g} % over {LOAD_WARN_WINDOW:g} s)')
@@ -115,6 +127,22 @@ def print_summary(trial, code: int, t_run: Optional[float], t_end: float) -> int
         code = EXIT_NODE_FAILED
     print(f'[trial] exit {code}', flush=True)
     return code
+
+
+def kept_up(plant: Mapping[str, float], limit: float) -> int:
+    """EXIT_OK if the plant's deadline misses (its diagnostics ``deadline_misses`` of
+    ``tick``) are at most ``limit`` (a fraction), else EXIT_NOT_KEPT_UP with a line saying
+    so: the bag then shows the policy follower more than the model."""
+    misses, ticks = plant.get('deadline_misses'), plant.get('tick')
+    if misses is None or not ticks:
+        return EXIT_OK
+    if misses / ticks <= limit:
+        return EXIT_OK
+    print(f'[trial] DID NOT KEEP UP: deadline misses {misses:.0f} of {ticks:.0f} ticks '
+          f'({100 * misses / ticks:.2f} % > {100 * limit:g} %): the machine was too busy for '
+          'this trial; its bag shows the policy follower, not only the model (exit '
+          f'{EXIT_NOT_KEPT_UP})', flush=True)
+    return EXIT_NOT_KEPT_UP
 
 
 def shm_report(shm: Mapping[str, List[str]]) -> None:

@@ -5,10 +5,8 @@ permit, watches the run (progress, load, dead nodes, lockstep stall), stops ever
 prints the summary (:mod:`headneck_bringup.summary`). Uses rclpy for the graph (imported in
 :meth:`Trial.run`).
 
-Longer than ~400 lines because :class:`Trial` is one state machine over one run's state (the
-process table, the diagnostics received, the failures noted): every method reads and writes
-the same fields, so its phases stay in one class; what only reads them at the end (the
-summary) and what needs none of them (plan, processes, /proc) are modules of their own.
+One state machine over one run's state (process table, diagnostics, failures); what only reads
+it at the end (summary) or needs none of it (plan, processes, /proc) has modules of its own.
 """
 
 import gc
@@ -26,12 +24,15 @@ from headneck_bringup.proc_watch import (
 from headneck_bringup.processes import (
     apply_fifo, apply_scheduling, apply_thread_cpus, NO_SUCH_THREAD, Proc, shm_mapped, start,
     stop)
-from headneck_bringup.stack import LIVE, RECORDER, Wire
+from headneck_bringup.matching import recorder_problem, wire_problem
+from headneck_bringup.stack import LIVE, RECORDER
+from headneck_bringup.startup_watch import StartupWatch
+from headneck_common.startup import EVENT_KEY, READY
 from headneck_bringup.summary import (
     diagnostic_numbers, EXIT_INTERRUPTED, EXIT_NODE_FAILED, EXIT_OK, print_summary,
     progress_line)
 from headneck_common.conventions import (
-    DIAGNOSTICS_TOPIC, RECORDER_READY_TOPIC, START_PERMIT_TOPIC)
+    DIAGNOSTICS_TOPIC, RECORDER_READY_TOPIC, START_PERMIT_TOPIC, STARTUP_TOPIC)
 
 POLL_PERIOD = 0.05
 """s, our choice: main-loop period (graph checks, process checks, progress)."""
@@ -84,6 +85,10 @@ class Trial:
         self.load_warnings = 0
         self.rss_start: Dict[str, int] = {}
         self.rss_end: Dict[str, int] = {}
+        self.cpu = proc_watch.CpuShares()
+        """Each node's CPU time from tick 0 to the last sample before the end."""
+        self._startup_msgs: List[Tuple[str, str, str]] = []   # (node, event, text), unread
+        self.startup: Optional[StartupWatch] = None
         """Bytes per node at tick 0 and as last read before the end (every RSS_PERIOD s)."""
 
     def _request_stop(self, signum, _frame) -> None:
@@ -172,6 +177,7 @@ class Trial:
                 t_run = time.monotonic()
                 self.rss_start = self._rss()
                 self.rss_end = dict(self.rss_start)
+                self.cpu.start(time.monotonic(), self._cpu())
                 if not self.finished_before_match:
                     print(f'[trial] start permit sent after {t_run - t_start:.1f} s; running '
                           f'{self.plan.duration:g} s', flush=True)
@@ -191,7 +197,7 @@ class Trial:
         return code
 
     def _make_node(self):
-        from diagnostic_msgs.msg import DiagnosticArray
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from rclpy.node import Node
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
@@ -212,6 +218,10 @@ class Trial:
                                        numbers['deadline_misses'])
                     self._miss_fresh = True
 
+        def on_startup(msg) -> None:
+            event = next((kv.value for kv in msg.values if kv.key == EVENT_KEY), '')
+            self._startup_msgs.append((msg.name, event, msg.message))
+
         def on_ready(_msg) -> None:
             if self.recorder_ready_at is None:
                 self.recorder_ready_at = time.monotonic()
@@ -219,6 +229,9 @@ class Trial:
         if self.plan.mode == 'lockstep':
             node.create_subscription(Clock, '/clock', on_clock, reliable)
         node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, on_diag, reliable)
+        node.create_subscription(DiagnosticStatus, STARTUP_TOPIC, on_startup, QoSProfile(
+            depth=100, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL))
         if RECORDER in self.procs or RECORDER in self.plan.commands:
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -235,6 +248,13 @@ class Trial:
         ns = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
         msg.stamp.sec, msg.stamp.nanosec = divmod(ns, 1_000_000_000)
         self.permit.publish(msg)
+
+    def _cpu(self) -> Dict[str, int]:
+        """CPU clock ticks of every running node and of the launcher (/proc)."""
+        pids = {k: p.popen.pid for k, p in self.procs.items() if p.popen.poll() is None}
+        pids['launcher'] = os.getpid()
+        return {k: v[1] for k, v in ((k, proc_watch.read_cpu(pid)) for k, pid in pids.items())
+                if v is not None}
 
     def _rss(self) -> Dict[str, int]:
         """Resident memory (bytes) of the nodes still running (/proc/<pid>/statm)."""
@@ -333,27 +353,6 @@ class Trial:
                 out.append(p)
         return out
 
-    def _wire_problem(self, node, w: Wire) -> Optional[str]:
-        from rclpy.qos import QoSCompatibility, qos_check_compatible
-        nodes = self.plan.stack.nodes
-        pubs = [i for i in node.get_publishers_info_by_topic(w.topic)
-                if i.node_name == nodes[w.publisher].node_name]
-        if not pubs:
-            return f'topic {w.topic}: no publisher from {w.publisher} ' \
-                   f'(node {nodes[w.publisher].node_name})'
-        subs = node.get_subscriptions_info_by_topic(w.topic)
-        for s in w.subscribers:
-            mine = [i for i in subs if i.node_name == nodes[s].node_name]
-            if not mine:
-                return f'topic {w.topic}: subscriber {s} (node {nodes[s].node_name}) ' \
-                       f'not matched'
-            ok = [qos_check_compatible(pubs[0].qos_profile, i.qos_profile)[0]
-                  != QoSCompatibility.ERROR for i in mine]
-            if not any(ok):
-                return f'topic {w.topic}: {s} subscribes with QoS incompatible with ' \
-                       f'{w.publisher}'
-        return None
-
     def _snapshot_shm(self) -> None:
         """Add the Fast DDS segments each live node has mapped to ``self.shm``. Reading
         /proc/<pid>/maps (~1000 lines, 1-7 ms here) holds the node's memory-map lock, which
@@ -368,8 +367,8 @@ class Trial:
         """Move the named threads of each node (``Scheduling.threads``) as soon as all of
         them exist: polled during start-up, so that it happens before the plant's tick 0 (the
         plant starts on its own matches, which this process may see a second or two later;
-        moved after tick 0, the MPC's preparation thread shared CPU 1 with the round trip for
-        those seconds: 36 misses in the first 2 s of a run). ``final``: apply what exists and
+        moved after tick 0, the MPC's preparation thread would share CPU 1 with the round trip
+        for those seconds). ``final``: apply what exists and
         warn about patterns that match no thread."""
         for key in sorted(self._threads_pending):
             done, warns = apply_thread_cpus(self.procs[key].popen.pid,
@@ -386,9 +385,14 @@ class Trial:
                 self._snapshot_shm()    # every node is up (it has its threads), tick 0 not yet
 
     def _wait_matched(self, node) -> bool:
-        deadline = time.monotonic() + self.plan.stack.startup_timeout
-        problem: Optional[str] = 'not checked yet'
+        watch = self.startup = StartupWatch(self.plan.stack.startup_timeout, time.monotonic())
+        names = {n.node_name: k for k, n in self.plan.stack.nodes.items()}
         while True:
+            for name, event, text in self._startup_msgs:
+                watch.node_status(name, text, time.monotonic())
+                if event in ('start', 'done') and text != READY:   # what a node compiles
+                    print(f'[trial] {names.get(name, name)}: {text}', flush=True)
+            self._startup_msgs.clear()
             self.executor.spin_once(timeout_sec=POLL_PERIOD)
             if self._threads_pending:
                 self._schedule_threads()
@@ -397,27 +401,18 @@ class Trial:
             alive = self._startup_alive()
             if alive is not None:
                 return alive
-            problems = [m for m in (self._wire_problem(node, w) for w in self.plan.wires) if m]
+            problems = [m for m in (wire_problem(node, self.plan.stack.nodes, w)
+                                    for w in self.plan.wires) if m]
             if not problems and RECORDER in self.procs and self.recorder_ready_at is None:
-                problems = [self._recorder_problem()]
+                problems = [recorder_problem(self.plan, self.diag.get('recorder', {}))]
             if not problems:
                 return True
-            problem = problems[0]
-            if time.monotonic() > deadline:
-                self.failures.append(f'start-up timeout ({self.plan.stack.startup_timeout:g} '
-                                     f's): {problem}')
+            watch.problems(len(problems), time.monotonic())
+            if watch.expired(time.monotonic()):
+                self.failures.append(watch.failure(problems[0], names, time.monotonic()))
                 for m in problems[1:]:
                     self.failures.append(f'  also: {m}')
                 return False
-
-    def _recorder_problem(self) -> str:
-        """Why the recorder is not ready: its topics without a matched publisher (from its
-        last /diagnostics, if any yet)."""
-        numbers = self.diag.get('recorder', {})
-        topics = ready_topics(self.plan)
-        missing = [t for t in topics if numbers.get(f'{t} matched_publishers', 0.0) < 1]
-        return (f'recorder: no {RECORDER_READY_TOPIC} yet; subscriptions without a matched '
-                f'publisher: {", ".join(missing) if missing else "(none reported yet)"}')
 
     def _sim_time(self, t_run: float) -> float:
         if self.plan.mode == 'lockstep':
@@ -454,6 +449,7 @@ class Trial:
                 # not after the end: the plant exits by itself then (its memory unmapping)
                 last_rss = now
                 self.rss_end.update(self._rss())
+                self.cpu.sample(now, self._cpu())
             for p in self._dead():
                 if p.key in reported:
                     continue

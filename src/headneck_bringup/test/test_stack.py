@@ -52,9 +52,10 @@ def test_shipped_stack_runs_the_sickness_node_off_the_tick_cpu(tmp_path):
     assert spec.scheduling.nice == 10 and spec.scheduling.cpus == [0]
     assert spec.scheduling.cpus != st.nodes['plant'].scheduling.cpus
     for topic in ('/headneck/head_imu', '/trunk/imu'):
-        assert topic in st.record_topics
+        # the sickness node's input; a bag's IMUs are computed from its state (report)
+        assert topic not in st.record_topics
         wire = next(w for w in st.wiring if w.topic == topic)
-        assert wire.publisher == 'plant' and set(wire.subscribers) == {'sickness', RECORDER}
+        assert wire.publisher == 'plant' and set(wire.subscribers) == {'sickness'}
     assert '/headneck/sickness' in st.record_topics
     plan = make_plan(st, mode='realtime', duration=3.0, bag_dir=tmp_path / 'b')
     assert any('headneck_monitor.sickness_node' in part for part in plan.commands['sickness'])

@@ -34,7 +34,8 @@ METADATA_FILE = 'metadata.yaml'
 class BagError(UserInputError, RuntimeError):
     """A bag cannot be written, read or repaired; the text names the file and the problem.
 
-    A UserInputError (exit 2 in every tool) and, as before, a RuntimeError."""
+    A UserInputError (exit 2 in every tool) and a RuntimeError (callers that catch either
+    see it)."""
 
 
 def read_metadata(directory: os.PathLike) -> Dict[str, Any]:

@@ -118,6 +118,10 @@ PLANT_START_TOPIC = '/headneck/plant_start'
 """std_msgs/Header, plant -> player, latched: stamp = the plant's tick 0."""
 RECORDER_READY_TOPIC = '/headneck/recorder_ready'
 """std_msgs/Header, recorder -> plant, latched: every recorded per-tick topic is matched."""
+STARTUP_TOPIC = '/headneck/startup'
+"""diagnostic_msgs/DiagnosticStatus, each node that builds something at start-up -> launcher,
+latched: name = the node, level OK, message ``preparing: <what>`` while it builds (compiles
+generated C, ...), repeated as a sign of progress, then ``ready``."""
 START_PERMIT_TOPIC = '/headneck/start_permit'
 """std_msgs/Header, launcher -> plant, latched: every node is matched and idle (the plant's
 ``recorder_ready_topic`` in the shipped stack)."""
@@ -130,9 +134,14 @@ DIAGNOSTICS_TOPIC = '/diagnostics'
 MPC_POLICY_TOPIC = '/headneck/mpc_policy'
 """std_msgs/Float64MultiArray, MPC -> plant: the last solution as a feedback law (layout in
 :mod:`headneck_plant.policy` and docs/interfaces.md "Policy")."""
+TICK_FRESH, TICK_POLICY, TICK_HELD = 'fresh', 'policy', 'held'
+"""Where a step's torque came from (the tick status' frame_id): the command u_k on time, the
+MPC's policy at x_k, the last torque held."""
 TICK_STATUS_TOPIC = '/headneck/tick_status'
-"""std_msgs/Header, plant, one per step: stamp t_k of the step x_k -> x_{k+1}, frame_id = where
-its torque came from (``fresh``, ``policy`` or ``held``; headneck_plant.policy.TICK_SOURCES)."""
+"""std_msgs/Header, plant, stamp t_k of the step x_k -> x_{k+1}, frame_id = where its torque
+came from (TICK_FRESH, TICK_POLICY, TICK_HELD): for every step whose torque was not a fresh
+command (plant parameter ``tick_status_every`` false, the default: a step without a status
+applied its fresh command), or for every step."""
 
 HEAD_IMU_TOPIC = '/headneck/head_imu'
 """sensor_msgs/Imu, plant, one per step x_k -> x_{k+1}: stamp t_k, frame ``head`` (the link2

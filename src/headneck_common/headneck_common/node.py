@@ -122,7 +122,7 @@ EXECUTORS = ('events', 'single')
 """Executor kinds of the ``executor`` parameter. ``events``: rclpy.experimental.EventsExecutor
 (rclpy >= 7.1 on Jazzy; a C++ event queue, no wait-set rebuild per callback); measured on the
 2-core machine, 15 s real-time trial with recording: deadline misses 23.6 % with
-SingleThreadedExecutor, 0.2 % with it (README "Real time"). It supports timers and
+SingleThreadedExecutor, 0.2 % with it (docs/performance.md). It supports timers and
 subscriptions but not guard conditions, so no node here uses guard conditions. ``single``:
 SingleThreadedExecutor, the fallback."""
 

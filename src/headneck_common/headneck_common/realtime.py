@@ -16,8 +16,8 @@ def prepare_for_ticks() -> None:
     - Warms numpy's lazily built paths the statistics use: the first ``np.percentile`` of a
       process takes 8 ms here (0.15 ms afterwards), longer than a 5 ms tick.
     - ``gc.freeze()``: every object made at start-up (CasADi functions, compiled code, numpy
-      buffers) moves to the permanent generation, so a full cyclic-GC collection no longer
-      scans them inside a tick. Measured in the MPC process with its controller built: a
+      buffers) moves to the permanent generation, so a full cyclic-GC collection inside a
+      tick skips them. Measured in the MPC process with its controller built: a
       generation-2 collection 5.5 ms -> 0.0 ms.
     """
     probe = np.linspace(0.0, 1.0, 8)

@@ -50,6 +50,7 @@ from headneck_common.node import (
     ros_init, SAMPLES_QOS, spin)
 from headneck_analysis.sickness import SvcScheme
 from headneck_analysis.sickness_online import OnlineSettings, OnlineSickness
+from headneck_common.startup import StartupStatus
 from headneck_common.user_input import one_line
 
 NODE_NAME = 'sickness_node'
@@ -70,6 +71,7 @@ class SicknessNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
+        self.startup = StartupStatus(self)   # 'preparing' until ready (the launcher reads it)
         self._declare()
         settings = OnlineSettings(scheme=SvcScheme(dt=self.dt))
         head = OnlineSickness(settings)                   # the rest initialisation, once
@@ -100,6 +102,7 @@ class SicknessNode(Node):
             f'sickness: SVC IN1 at dt {self.dt} s on {self.head_imu_topic} and '
             f'{self.trunk_imu_topic}, publishing {self.sickness_topic} at {self.publish_rate} '
             'Hz')
+        self.startup.ready()
 
     def _declare(self) -> None:
         d, i = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER

@@ -23,7 +23,16 @@ def perturbation_from_message(msg: AccelStamped, max_linear: float, max_angular:
     if msg.header.frame_id not in ('', WORLD_FRAME):
         raise MessageError(f'header.frame_id {msg.header.frame_id!r}, expected {WORLD_FRAME!r}')
     a, w = msg.accel.linear, msg.accel.angular
-    d = finite_vector([a.x, a.y, a.z, w.x, w.y, w.z], 6, 'accel')
+    return check_perturbation([a.x, a.y, a.z, w.x, w.y, w.z], max_linear, max_angular)
+
+
+def check_perturbation(values, max_linear: float, max_angular: float) -> np.ndarray:
+    """d (6) checked: finite, |a| <= max_linear (m/s^2), |alpha| <= max_angular (rad/s^2).
+
+    Raises:
+        MessageError: naming the field (``accel``, ``accel.linear``, ``accel.angular``).
+    """
+    d = finite_vector(values, 6, 'accel')
     for field, part, limit in (('accel.linear', d[:3], max_linear),
                                ('accel.angular', d[3:], max_angular)):
         norm = float(np.linalg.norm(part))

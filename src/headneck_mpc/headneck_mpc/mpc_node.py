@@ -19,30 +19,36 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from headneck_common.conventions import DIAGNOSTICS_TOPIC, NS_PER_S
+from headneck_common.conventions import (
+    DIAGNOSTICS_TOPIC, N_BASE_INPUT, N_JOINT_STATE, N_Q, NS_PER_S)
 from headneck_common.messages import (
-    diagnostic_array, diagnostic_status, joint_state_arrays, joint_state_message, level_for,
+    diagnostic_array, diagnostic_status, joint_state_arrays, level_for,
     MessageError, stamp_to_ns, trunk_state_from_odometry)
 from headneck_common.node import (
     DATA_QOS, declare_node_parameters, DIAGNOSTICS_QOS, POLICY_QOS, PUBLISHER_QOS, run_node,
     ThrottledWarnings)
 from headneck_common.resources import config_path
+from headneck_common.startup import StartupStatus
+from headneck_common.wire import (
+    command_bytes, read_accel, read_joint_state, read_trunk_state)
 from headneck_plant.codegen import CodegenError
 from headneck_plant.model import BodyConfigError
-from headneck_plant.policy import make_policy
-from headneck_plant.policy_msg import policy_message
+from headneck_plant.policy import make_policy, Policy
+from headneck_plant.policy_msg import PolicyCodec
 from headneck_plant.schedule import DeferredDiagnostics
 from headneck_mpc.answer import (
     Answer, AnswerPlanner, AnswerSettings, policy_stamp, refusal_text)
 from headneck_mpc.background import PreparationThread, PrepareWaits
 from headneck_mpc.controller_stats import DiagnosticReport
 from headneck_mpc.converged import ConvergedController
-from headneck_mpc.mpc_messages import perturbation_from_message, prediction_message
+from headneck_mpc.mpc_messages import (
+    check_perturbation, perturbation_from_message, prediction_message)
 from headneck_mpc.mpc_parameters import (
     check_parameters, check_policy_steps, PARAMETERS, TOPICS)
 from headneck_mpc.ocp import load_mpc_settings, MpcConfigError, prediction_dynamics
@@ -61,7 +67,7 @@ REALTIME_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                                 durability=DurabilityPolicy.VOLATILE)
 """Real time, joint states and odometry: only the newest sample is kept, so after a slow tick
 the node takes the newest state, not a backlog (with depth 10 a briefly slow MPC fell behind
-by the whole queue: commands 12-48 ms after their state, issue 11). The ticks it skips are
+by the whole queue: commands 12-48 ms after their state). The ticks it skips are
 counted (``states_dropped``, from the stamps) and covered by the plant's policy follower.
 Lockstep keeps DATA_QOS (every state answered)."""
 
@@ -80,6 +86,7 @@ class MpcNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
+        self.startup = StartupStatus(self)   # 'preparing' until ready (the launcher reads it)
         self._declare()
         cfg = self.config_file or str(config_path('mpc.yaml', 'headneck_mpc'))
         self.settings = load_mpc_settings(cfg)
@@ -102,6 +109,9 @@ class MpcNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
 
         self.policy_steps = check_policy_steps(self.policy_steps, self.settings.horizon)
+        if self.policy_rows > self.policy_steps:
+            raise ValueError(f'parameter policy_rows: {self.policy_rows} > policy_steps '
+                             f'{self.policy_steps}')
         self.planner = AnswerPlanner(AnswerSettings(
             self.dt_ns, self.lockstep, int(round(self.perturbation_max_age * NS_PER_S)),
             self.stall_at_tick, self.stall_ticks, self.stall_every))
@@ -126,12 +136,23 @@ class MpcNode(Node):
         """Real time only (lockstep never uses a policy)."""
         self._policy_stamp = -1
         """Stamp (ns) of the last policy published (a fallback step keeps the older plan)."""
+        self.policy_codec = PolicyCodec()
+        if self.pub_policy is not None:   # its layout made now, not in the first tick
+            n = self.settings.horizon
+            lo, hi = self.settings.torque_bounds()
+            self.policy_codec.prepare(make_policy(
+                0, self.dt_ns, np.zeros((n, N_Q)), np.zeros((n + 1, N_JOINT_STATE)),
+                np.zeros((n, N_Q, N_JOINT_STATE)), lo, hi, self.policy_steps,
+                np.zeros((n, N_Q, N_BASE_INPUT)), np.zeros(N_BASE_INPUT), self.policy_rows))
         state_qos = DATA_QOS if self.lockstep else REALTIME_STATE_QOS
-        self.create_subscription(JointState, self.joint_states_topic, self._on_joint_state,
-                                 state_qos)
-        self.create_subscription(Odometry, self.odom_topic, self._on_odom, state_qos)
-        self.create_subscription(AccelStamped, self.perturbation_topic, self._on_accel,
-                                 DATA_QOS)
+        # raw: the tick path's messages are read from their bytes (headneck_common.wire),
+        # other layouts deserialized and checked as ever
+        self.create_subscription(JointState, self.joint_states_topic,
+                                 self._on_joint_state_bytes, state_qos, raw=True)
+        self.create_subscription(Odometry, self.odom_topic, self._on_odom_bytes, state_qos,
+                                 raw=True)
+        self.create_subscription(AccelStamped, self.perturbation_topic, self._on_accel_bytes,
+                                 DATA_QOS, raw=True)
         self.diag = DeferredDiagnostics()
         self.create_timer(1.0 / self.diagnostics_rate, self._on_diagnostics_timer,
                           clock=self.steady)
@@ -141,6 +162,7 @@ class MpcNode(Node):
             + (f', stall of {self.stall_ticks} ticks after {self.stall_at_tick} answers'
                + (f', again every {self.stall_every} ticks' if self.stall_every else '')
                if self.stall_ticks and self.stall_at_tick >= 0 else ''))
+        self.startup.ready()
 
     def _declare(self) -> None:
         """Parameters (headneck_mpc.mpc_parameters) as attributes of the same names."""
@@ -163,6 +185,36 @@ class MpcNode(Node):
             self._reject(topic, text)
         else:
             self._tick()
+
+    def _on_joint_state_bytes(self, data: bytes) -> None:
+        got = read_joint_state(data)
+        if got is None:
+            self._on_joint_state(deserialize_message(data, JointState))
+            return
+        stamp, arrays = got
+        xj = np.concatenate([arrays['position'], arrays['velocity']])
+        self._offered(self.joint_states_topic, stamp, self.planner.offer_joint(stamp, xj))
+
+    def _on_odom_bytes(self, data: bytes) -> None:
+        got = read_trunk_state(data)
+        if got is None:
+            self._on_odom(deserialize_message(data, Odometry))
+            return
+        stamp, trunk = got
+        self._offered(self.odom_topic, stamp, self.planner.offer_trunk(stamp, trunk))
+
+    def _on_accel_bytes(self, data: bytes) -> None:
+        got = read_accel(data)
+        if got is None:
+            self._on_accel(deserialize_message(data, AccelStamped))
+            return
+        stamp, d = got
+        try:
+            check_perturbation(d, self.max_linear_accel, self.max_angular_accel)
+        except MessageError as exc:
+            self._reject(self.perturbation_topic, str(exc))
+            return
+        self._offered(self.perturbation_topic, stamp, self.planner.offer_perturbation(stamp, d))
 
     def _on_joint_state(self, msg: JointState) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
@@ -201,7 +253,7 @@ class MpcNode(Node):
             if answer is None:
                 return
             if answer.tau is not None:   # the same state again: the same answer
-                self.pub_cmd.publish(joint_state_message(answer.stamp, None, None, answer.tau))
+                self.pub_cmd.publish(command_bytes(answer.stamp, answer.tau))
             else:
                 self._answer(answer)
 
@@ -235,7 +287,7 @@ class MpcNode(Node):
         if not self._wait_prepared():
             return
         tau = self.controller.make_step(answer.x, answer.d)
-        self.pub_cmd.publish(joint_state_message(stamp, None, None, tau))
+        self.pub_cmd.publish(command_bytes(stamp, tau))
         self.planner.answered(stamp, tau)
         # read before the next preparation starts (it rewrites the trajectory); copies
         policy = self.controller.policy() if self.pub_policy is not None else None
@@ -259,12 +311,15 @@ class MpcNode(Node):
         if self.diag.activity(self.steady.now().nanoseconds):
             self._on_diagnostics()
 
+    def _policy_of(self, stamp: int, policy) -> Policy:
+        """The policy message's contents of the controller's policy (solver.Policy)."""
+        lo, hi = self.settings.torque_bounds()
+        return make_policy(stamp, self.dt_ns, policy.u, policy.x, policy.K, lo, hi,
+                           self.policy_steps, policy.Kb, policy.b_plan, self.policy_rows)
+
     def _publish_policy(self, stamp: int, policy) -> None:
         """Publish the controller's policy (solver.Policy) for the state stamped ``stamp``."""
-        lo, hi = self.settings.torque_bounds()
-        self.pub_policy.publish(policy_message(make_policy(
-            stamp, self.dt_ns, policy.u, policy.x, policy.K, lo, hi, self.policy_steps,
-            policy.Kb, policy.b_plan)))
+        self.pub_policy.publish(self.policy_codec.pack(self._policy_of(stamp, policy)))
         self.counts['policies'] += 1
         self._policy_stamp = stamp
 

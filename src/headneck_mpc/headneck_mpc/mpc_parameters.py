@@ -14,7 +14,7 @@ from headneck_common.node import ParameterSpec
 
 MODES = ('rti', 'converged')
 MIN_POLICY_STEPS = 10
-"""Fewest policy steps (issue 11: at least 10 ticks, 50 ms of stall covered)."""
+"""Fewest policy steps (at least 10 ticks: 50 ms of stall covered)."""
 
 PARAMETERS: Tuple[ParameterSpec, ...] = (
     ParameterSpec(
@@ -65,6 +65,12 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
         f'ticks of the policy published ({MIN_POLICY_STEPS}..horizon; default 25 = the '
         'horizon of config/mpc.yaml: a 0.125 s stall covered)',
         'integer', imin=MIN_POLICY_STEPS, imax=10000),
+    ParameterSpec(
+        'policy_rows', 1,
+        'rows of the plan in each policy (1..policy_steps): 1 (default) sends the compact '
+        'policy, the first row, all the plant\'s receding law uses (1.3 kB instead of 29 kB '
+        'a tick); policy_steps for the plant\'s plan law (row j)',
+        'integer', imin=1, imax=10000),
     ParameterSpec(
         'stall_at_tick', -1,
         'testing, realtime: after this many answers, answer nothing for stall_ticks '

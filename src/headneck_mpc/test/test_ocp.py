@@ -65,6 +65,13 @@ def test_bad_settings_name_the_field(tree, field):
         settings_from_dict(tree)
 
 
+def test_ocp_re_exports_the_settings():
+    from headneck_mpc import ocp, settings
+    for name in ('load_mpc_settings', 'MpcConfigError', 'MpcSettings', 'paper_settings',
+                 'PAPER_WEIGHTS', 'PITCH_JOINTS', 'settings_from_dict', 'WEIGHT_FIELDS'):
+        assert getattr(ocp, name) is getattr(settings, name)
+
+
 def test_missing_section_names_the_file(tmp_path: Path):
     p = tmp_path / 'bad.yaml'
     p.write_text('controller: {}\n')

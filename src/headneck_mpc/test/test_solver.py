@@ -37,7 +37,7 @@ def rti(dyn):
 
 @pytest.fixture(scope='module')
 def rti_hpipm(dyn):
-    """The same OCP with the previous feedback phase: every QP solved by HPIPM."""
+    """The same OCP with ``qp_backend: hpipm``: every QP solved by HPIPM."""
     return RtiController(replace(SETTINGS, qp_backend='hpipm'), dyn)
 
 
@@ -111,7 +111,7 @@ def test_stable_under_the_four_bandwidth_multisines(request, dyn, profile, backe
         assert ctrl.stats.qp_ticks == 0 and ctrl.stats.bound_active_ticks == 0
         return
     # every QP converged (HPIPM status 0) in few interior-point iterations (measured 2-3 with
-    # mu0 = 1e4; 8 would mean the tuned barrier start no longer fits the problem)
+    # mu0 = 1e4; 8 would mean the tuned barrier start does not fit the problem)
     its = np.array(ctrl.stats.qp_iter_history)[-len(d):]
     assert ctrl.stats.qp_ticks == len(d) + ctrl.stats.calls - len(d)
     assert ctrl.stats.qp_status == 0 and 1 <= its.max() <= 8

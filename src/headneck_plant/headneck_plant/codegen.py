@@ -1,10 +1,14 @@
 """Generate C for CasADi functions, compile once with the system compiler, cache, load.
 
-Everything here runs at start-up, never inside a control tick. The cache key is the hash of
-the generated C source plus the compiler flags, so a changed model or flag rebuilds and an
-unchanged one loads in milliseconds.
+Everything here runs at set-up or start-up, never inside a control tick. The cache key is the
+hash of the generated C source plus the compiler flags, so a changed model or flag rebuilds
+and an unchanged one loads in milliseconds. The default trial's functions are compiled ahead
+by ``precompile`` (headneck_bringup), which both scripts run; a node that still finds an entry
+missing reports the compilation through :mod:`headneck_common.progress` (start, every
+PROGRESS_PERIOD s while the compiler uses CPU, end).
 """
 
+import fcntl
 import hashlib
 import os
 from pathlib import Path
@@ -12,9 +16,12 @@ import platform
 import shutil
 import subprocess
 import tempfile
-from typing import Callable, Optional, Sequence
+import time
+from typing import Callable, Dict, List, Optional, Sequence
 
 import casadi as ca
+
+from headneck_common import progress
 
 DEFAULT_CFLAGS = ('-O3', '-march=native', '-fPIC', '-shared')
 """-O3 -march=native: the flags of the fastest variant measured for the real-time iteration
@@ -47,12 +54,94 @@ def _cpu_tag() -> str:
     return f'{platform.machine()} {model}'
 
 
+PROGRESS_PERIOD = 2.0
+"""s, our choice: while the compiler runs, a progress line this often (if it used CPU)."""
+
+C_BYTES_PER_S = 40_000.0
+"""Compile speed of the generated C with the default flags on a 2-vCPU host (measured: the
+MPC preparation's 2.1 MB in 54 s), for the duration announced before a compilation."""
+
+
+def _tree_cpu_ticks(pid: int) -> int:
+    """CPU ticks (user + system) of process ``pid`` and every descendant (Linux /proc; 0
+    elsewhere): the compiler driver's work is in its children (cc1, as, ld)."""
+    children: Dict[int, List[int]] = {}
+    ticks: Dict[int, int] = {}
+    try:
+        entries = os.listdir('/proc')
+    except OSError:
+        return 0
+    for entry in entries:
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat') as f:
+                fields = f.read().rsplit(')', 1)[1].split()
+        except OSError:
+            continue    # the process ended meanwhile
+        child = int(entry)
+        children.setdefault(int(fields[1]), []).append(child)
+        ticks[child] = int(fields[11]) + int(fields[12])
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        total += ticks.get(p, 0)
+        todo.extend(children.get(p, ()))
+    return total
+
+
+def _run_compiler(cmd: List[str], name: str) -> subprocess.CompletedProcess:
+    """Run the compiler; while it works, report progress every PROGRESS_PERIOD s, but only
+    when its process tree used CPU since the last report (a hung compiler shows none)."""
+    start = time.monotonic()
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          text=True) as proc:
+        seen = 0
+        try:
+            while True:
+                try:
+                    out, err = proc.communicate(timeout=PROGRESS_PERIOD)
+                    break
+                except subprocess.TimeoutExpired:
+                    used = _tree_cpu_ticks(proc.pid)
+                    if used > seen:
+                        seen = used
+                        progress.report('running',
+                                        f'compiling {name}: {time.monotonic() - start:.0f} s')
+        except BaseException:   # interrupted (a stop signal): no compiler left behind
+            proc.kill()
+            raise
+        return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _entry_ok(lib: Path) -> bool:
+    """A cache entry is whole: the library and its manifest (size and SHA-256 written after
+    the library) agree. A missing manifest or one that disagrees (a truncated or foreign
+    file) means: rebuild."""
+    manifest = lib.with_name(lib.name + '.sha256')
+    try:
+        size, digest = manifest.read_text().split()
+        return lib.stat().st_size == int(size) and _digest(lib) == digest
+    except (OSError, ValueError):
+        return False
+
+
 def compile_functions(name: str, functions: Sequence[ca.Function],
                       cflags: Sequence[str] = DEFAULT_CFLAGS,
                       extra_args: Sequence[str] = (), compiler: Optional[str] = None,
                       directory: Optional[Path] = None,
                       patch: Optional[Callable[[str], str]] = None) -> Path:
     """Generate one C file holding ``functions``, compile it to a shared library, return its path.
+
+    The library is cached under ``directory`` by the hash of the source, compiler, CPU type
+    and flags. Two processes never compile the same entry at once (an exclusive file lock
+    per entry; the second waits and then loads the first one's result); the library is
+    written to a temporary name and renamed, then a manifest (size, SHA-256) is written, so a
+    truncated or half-written entry is detected and rebuilt.
 
     Args:
         name: base name of the library.
@@ -79,26 +168,43 @@ def compile_functions(name: str, functions: Sequence[ca.Function],
         source = patch(source)
     # -march=native code is only valid on this kind of CPU: the CPU model is in the key.
     parts = [source, compiler, _cpu_tag(), *cflags, *extra_args]
-    key = hashlib.sha256('\0'.join(parts).encode())
-    lib = directory / f'{name}_{key.hexdigest()[:16]}.so'
-    if lib.is_file():
+    stem = f'{name}_{hashlib.sha256(chr(0).join(parts).encode()).hexdigest()[:16]}'
+    lib = directory / f'{stem}.so'
+    if _entry_ok(lib):
         return lib
-    src = directory / f'{name}_{key.hexdigest()[:16]}.c'
-    tmp_src = src.with_suffix(f'.{os.getpid()}.c')   # per process: no half-written source
+    with open(directory / f'{stem}.lock', 'w') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)   # released when the file closes
+        if _entry_ok(lib):
+            return lib     # another process compiled it while this one waited
+        _compile(source, compiler, cflags, extra_args, directory / stem, name)
+    return lib
+
+
+def _compile(source: str, compiler: str, cflags: Sequence[str], extra_args: Sequence[str],
+             stem: Path, name: str) -> None:
+    """Compile ``source`` to ``stem``.so (+ manifest; the source kept beside it)."""
+    lib, src = stem.with_suffix('.so'), stem.with_suffix('.c')
+    tmp_src = stem.with_suffix(f'.{os.getpid()}.c')   # per process: no half-written source
     tmp_src.write_text(source)
-    tmp_lib = lib.with_suffix(f'.{os.getpid()}.tmp')
+    tmp_lib = stem.with_suffix(f'.{os.getpid()}.tmp')
     cmd = [compiler, *cflags, str(tmp_src), '-o', str(tmp_lib), *extra_args]
+    size_kb = len(source) / 1000
+    progress.report('start', f'compiling {name} ({size_kb:.0f} kB of C, about '
+                    f'{max(1.0, len(source) / C_BYTES_PER_S):.0f} s on a 2-vCPU host)')
+    start = time.monotonic()
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        proc = _run_compiler(cmd, name)
         if proc.returncode != 0:
             raise CodegenError(f'{" ".join(cmd)} failed:\n{proc.stderr[-4000:]}')
         os.replace(tmp_lib, lib)  # atomic: concurrent builders never load a half-written file
+        lib.with_name(lib.name + '.sha256').write_text(
+            f'{lib.stat().st_size} {_digest(lib)}\n')
         os.replace(tmp_src, src)  # kept beside the library for inspection
     finally:
         for leftover in (tmp_lib, tmp_src):
             if leftover.exists():
                 leftover.unlink()
-    return lib
+    progress.report('done', f'compiled {name} in {time.monotonic() - start:.0f} s')
 
 
 def load_compiled(lib: Path, function_name: str) -> ca.Function:

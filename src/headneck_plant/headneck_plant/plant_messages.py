@@ -5,6 +5,7 @@ Message packing (the values come from :class:`headneck_plant.plant.PlantLoop`) a
 shared with the MPC are in :mod:`headneck_common.node`.
 """
 
+from dataclasses import dataclass
 import time
 from typing import Any, List, Mapping, Sequence, Tuple
 
@@ -16,10 +17,12 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from headneck_common.conventions import HEAD_FRAME, TRUNK_FRAME
-from headneck_common.messages import fill_imu_message, ns_to_stamp
+from headneck_common.messages import ns_to_stamp
 from headneck_common.node import PUBLISHER_QOS
+from headneck_common.wire import header_bytes, imu_bytes
 from headneck_plant.markers import MarkerShape
 from headneck_plant.plant import HeadSignals, PlantLoop
+from headneck_plant.policy import FRESH
 from headneck_plant.stats import Histogram
 
 MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -79,6 +82,28 @@ def marker_array_message(stamp: Time, shapes: Sequence[MarkerShape]) -> MarkerAr
     return arr
 
 
+@dataclass(frozen=True)
+class OutputRates:
+    """Ticks between the messages of each output (0 = none): the per-tick state, command and
+    status are the canonical record; these are derived from it (the analysis recomputes them
+    from the joint states with the same functions) and sent at what their consumers need.
+
+    Attributes:
+        markers: body markers (viewers).
+        head: head pose and twist (viewers, the live view's head transform).
+        imu: the virtual IMUs (the sickness node's model step).
+    """
+
+    markers: int = 0
+    head: int = 1
+    imu: int = 1
+
+
+def _due(every: int, k: int) -> bool:
+    """Tick ``k`` carries an output sent every ``every`` ticks (0 = never)."""
+    return every > 0 and k % every == 0
+
+
 class PlantOutputs:
     """The plant's outputs besides the MPC's inputs: the tick status and IMUs of the last step
     (stamp t_{k-1}) and head pose, twist (and markers) of the published x_k. They become
@@ -89,24 +114,25 @@ class PlantOutputs:
     Args:
         node: the rclpy node that owns the publishers.
         loop: the plant loop whose x_k and last step they describe.
-        marker_every: markers every this many ticks (0 = none).
+        rates: ticks between the messages of each derived output.
+        status_every: a tick status for every step; else only for the steps whose torque
+            was not a fresh command (the ordinary step needs no message: a bag then says
+            where every tick's torque came from by the statuses it has).
         topics: topic of each output: status, pose, twist, markers, head_imu, trunk_imu.
         imu: publish the virtual IMUs.
     """
 
-    def __init__(self, node, loop: PlantLoop, marker_every: int, topics: Mapping[str, str],
-                 imu: bool) -> None:
+    def __init__(self, node, loop: PlantLoop, rates: OutputRates, topics: Mapping[str, str],
+                 imu: bool, status_every: bool = True) -> None:
         self.loop = loop
-        self.marker_every = marker_every
+        self.rates = rates
+        self.status_every = status_every
         pub = PUBLISHER_QOS
         self.pub_pose = node.create_publisher(PoseStamped, topics['pose'], pub)
         self.pub_twist = node.create_publisher(TwistStamped, topics['twist'], pub)
         self.pub_markers = node.create_publisher(MarkerArray, topics['markers'], MARKER_QOS)
         self.pub_status = node.create_publisher(Header, topics['status'], pub)
         self.pub_imu = None
-        self._imu_msgs = (Imu(), Imu())
-        self._imu_msgs[0].header.frame_id = HEAD_FRAME
-        self._imu_msgs[1].header.frame_id = TRUNK_FRAME
         if imu:
             self.pub_imu = (node.create_publisher(Imu, topics['head_imu'], pub),
                             node.create_publisher(Imu, topics['trunk_imu'], pub))
@@ -141,31 +167,33 @@ class PlantOutputs:
         if self._status_pending:
             self._status_pending = False
             stamp_ns = loop.stamp_ns(loop.k - 1)
-            out.append((self.pub_status, Header(stamp=ns_to_stamp(stamp_ns),
-                                                frame_id=loop.last_source)))
-            if self.pub_imu is not None:
+            if self.status_every or loop.last_source != FRESH:
+                out.append((self.pub_status, header_bytes(stamp_ns, loop.last_source)))
+            if self.pub_imu is not None and _due(self.rates.imu, loop.k - 1):
                 out += self._imu_outputs(stamp_ns)
         if not self._outputs_pending:
             return out
         self._outputs_pending = False
+        k = loop.k
         stamp = ns_to_stamp(loop.stamp_ns())
-        head = loop.head()
-        out.append((self.pub_pose, head_pose_message(stamp, head)))
-        out.append((self.pub_twist, head_twist_message(stamp, head)))
-        if self.marker_every and loop.k % self.marker_every == 0:
+        if _due(self.rates.head, k):
+            head = loop.head()
+            out.append((self.pub_pose, head_pose_message(stamp, head)))
+            out.append((self.pub_twist, head_twist_message(stamp, head)))
+        if _due(self.rates.markers, k):
             out.append((self.pub_markers, marker_array_message(stamp, loop.markers())))
         return out
 
     def _imu_outputs(self, stamp_ns: int) -> List[Tuple[Any, Any]]:
-        """The IMU messages of the last step (stamp t_{k-1}, PlantLoop.imu); the evaluation and
-        message fill are timed (imu_cost; the publication is not)."""
+        """The IMU messages of the last step (stamp t_{k-1}, PlantLoop.imu), serialized; the
+        evaluation and packing are timed (imu_cost; the publication is not)."""
         start = time.monotonic_ns()
         out = self.loop.imu()
         if out is None:
             return []
-        head, trunk = self._imu_msgs
-        fill_imu_message(head, stamp_ns, out['head_f'], out['head_omega'], out['head_quat'])
-        fill_imu_message(trunk, stamp_ns, out['trunk_f'], out['trunk_omega'],
-                         out['trunk_quat'])
+        head = imu_bytes(stamp_ns, HEAD_FRAME, out['head_f'], out['head_omega'],
+                         out['head_quat'])
+        trunk = imu_bytes(stamp_ns, TRUNK_FRAME, out['trunk_f'], out['trunk_omega'],
+                          out['trunk_quat'])
         self.imu_cost.add((time.monotonic_ns() - start) / 1e9)
         return [(self.pub_imu[0], head), (self.pub_imu[1], trunk)]

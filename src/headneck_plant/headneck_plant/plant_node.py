@@ -10,7 +10,7 @@ Topics and stamps: docs/interfaces.md; modes, start gate, lockstep, exits: docs/
 
 from dataclasses import replace
 import sys
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
@@ -20,6 +20,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
@@ -27,24 +28,25 @@ from std_msgs.msg import Float64MultiArray, Header
 from headneck_common.conventions import (
     CLOCK_TOPIC, DIAGNOSTICS_TOPIC, N_Q, N_STATE, NS_PER_S, TRUNK_FRAME, WORLD_FRAME)
 from headneck_common.messages import (
-    diagnostic_array, diagnostic_status, joint_state_message, level_for, ns_to_stamp, stamp_to_ns,
-    trunk_odometry_message)
+    diagnostic_array, diagnostic_status, level_for, ns_to_stamp, stamp_to_ns)
 from headneck_common.node import (
     DATA_QOS, declare_node_parameters, DIAGNOSTICS_QOS, POLICY_QOS, PUBLISHER_QOS, run_node,
     START_QOS, ThrottledWarnings)
 from headneck_common.resources import config_path
+from headneck_common.startup import StartupStatus
+from headneck_common.wire import joint_state_bytes, odometry_bytes, read_accel, read_command
 from headneck_plant.codegen import CodegenError
 from headneck_plant.model import BodyConfigError, load_body
 from headneck_plant.loop_settings import COMMAND, PERTURBATION, POLICY_INPUT, reorder_joints
 from headneck_plant.plant import PlantLoop
-from headneck_plant.plant_messages import PlantOutputs
+from headneck_plant.plant_messages import OutputRates, PlantOutputs
 from headneck_plant.plant_parameters import (
     check_parameters, DEFAULT_BODY, PARAMETERS, plant_settings, TOPICS)
 from headneck_plant.plant_status import end_summary, NewWarnings, status_message, status_values
 from headneck_plant.policy import PolicyError
-from headneck_plant.policy_msg import policy_from_message
+from headneck_plant.policy_msg import PolicyCodec
 from headneck_plant.schedule import (
-    DeferredDiagnostics, end_tick_of, grid_ceil, marker_every, start_ready, StartGate)
+    DeferredDiagnostics, end_tick_of, grid_ceil, ticks_between, start_ready, StartGate)
 from headneck_plant.stats import LatencyStats
 from headneck_plant.ticker import EXIT_OK, PlantTicker
 
@@ -69,6 +71,7 @@ class PlantNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
+        self.startup = StartupStatus(self)   # 'preparing' until ready (the launcher reads it)
         values = declare_node_parameters(self, PARAMETERS, TOPICS)
         check_parameters(values)
         values['q0'] = list(values['q0'])
@@ -105,17 +108,24 @@ class PlantNode(Node):
                           if self.lockstep else None)
         self.pub_start = self.create_publisher(Header, self.plant_start_topic, START_QOS)
         self.outputs = PlantOutputs(
-            self, self.loop, marker_every(self.marker_rate, self.dt),
+            self, self.loop, OutputRates(ticks_between(self.marker_rate, self.dt),
+                                         ticks_between(self.head_rate, self.dt),
+                                         ticks_between(self.imu_rate, self.dt)),
             {'status': self.tick_status_topic, 'pose': self.head_pose_topic,
              'twist': self.head_twist_topic, 'markers': self.markers_topic,
-             'head_imu': self.head_imu_topic, 'trunk_imu': self.trunk_imu_topic}, self.imu)
+             'head_imu': self.head_imu_topic, 'trunk_imu': self.trunk_imu_topic}, self.imu,
+            self.tick_status_every)
+        # raw: the tick path's messages are read from their bytes (headneck_common.wire),
+        # other layouts deserialized and checked as ever
         self.sub_cmd = self.create_subscription(JointState, self.torque_cmd_topic,
-                                                self._on_command, DATA_QOS)
+                                                self._on_command_bytes, DATA_QOS, raw=True)
         self.sub_accel = self.create_subscription(AccelStamped, self.perturbation_topic,
-                                                  self._on_perturbation, DATA_QOS)
+                                                  self._on_perturbation_bytes, DATA_QOS,
+                                                  raw=True)
+        self.policy_codec = PolicyCodec()
         if not self.lockstep:   # lockstep never uses a policy
             self.create_subscription(Float64MultiArray, self.policy_topic, self._on_policy,
-                                     POLICY_QOS)
+                                     POLICY_QOS, raw=True)
         self.recorder_ready = not self.wait_for_recorder
         if self.wait_for_recorder:
             self.create_subscription(Header, self.recorder_ready_topic, self._on_recorder_ready,
@@ -134,6 +144,7 @@ class PlantNode(Node):
             f'substeps, backend {self.loop.settings.backend}, end_time '
             f'{self.end_time if self.ticker.end_tick is not None else "none"} s, '
             f'q0 {list(self.q0)}')
+        self.startup.ready()
 
     @property
     def exit_code(self) -> Optional[int]:   # None while running, then EXIT_OK or EXIT_LIMIT
@@ -145,14 +156,23 @@ class PlantNode(Node):
         """A once-per-second warning per input kind and reason."""
         self._warnings.warn(f'{kind}_{reason}', f'{topic}: input rejected ({reason}): {detail}')
 
+    def _on_command_bytes(self, data: bytes) -> None:
+        got = read_command(data)
+        if got is None:
+            self._on_command(deserialize_message(data, JointState))
+        else:
+            self._command(*got)
+
     def _on_command(self, msg: JointState) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
         try:
             tau = reorder_joints(msg.name, msg.effort)
         except ValueError as exc:
             self.loop.reject(COMMAND, 'malformed')
             self._rejected(COMMAND, self.torque_cmd_topic, 'malformed', f'name/effort: {exc}')
             return
+        self._command(stamp_to_ns(msg.header.stamp), tau)
+
+    def _command(self, stamp: int, tau: np.ndarray) -> None:
         reason, detail = self.ticker.offer_command(stamp, tau, self._start_ready)
         if reason is not None:
             self._rejected(COMMAND, self.torque_cmd_topic, reason, detail)
@@ -172,10 +192,10 @@ class PlantNode(Node):
         if diagnostics_due:
             self.publish_diagnostics()
 
-    def _on_policy(self, msg: Float64MultiArray) -> None:
+    def _on_policy(self, data: bytes) -> None:
         self.ticker.counters.policies += 1
         try:
-            policy = policy_from_message(msg)
+            policy = self.policy_codec.read(data)
         except PolicyError as exc:
             self.loop.reject(POLICY_INPUT, 'malformed')
             self._rejected(POLICY_INPUT, self.policy_topic, 'malformed', str(exc))
@@ -197,15 +217,24 @@ class PlantNode(Node):
             self.sub_accel.get_publisher_count(), self.pub_joint.get_subscription_count(),
             self.pub_odom.get_subscription_count())
 
+    def _on_perturbation_bytes(self, data: bytes) -> None:
+        got = read_accel(data)
+        if got is None:
+            self._on_perturbation(deserialize_message(data, AccelStamped))
+        else:
+            self._perturbation(got[0], tuple(got[1].tolist()))
+
     def _on_perturbation(self, msg: AccelStamped) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
         if msg.header.frame_id not in ('', WORLD_FRAME):
             self.loop.reject(PERTURBATION, 'malformed')
             self._rejected(PERTURBATION, self.perturbation_topic, 'malformed',
                            f'header.frame_id {msg.header.frame_id!r}, expected {WORLD_FRAME!r}')
             return
         lin, ang = msg.accel.linear, msg.accel.angular
-        d = (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
+        self._perturbation(stamp_to_ns(msg.header.stamp),
+                           (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z))
+
+    def _perturbation(self, stamp: int, d: Tuple[float, ...]) -> None:
         reason = self.loop.offer_perturbation(stamp, d)
         if reason is not None:
             self._rejected(PERTURBATION, self.perturbation_topic, reason,
@@ -243,8 +272,8 @@ class PlantNode(Node):
         q, qd, effort = self.loop.joint_state()
         if not inputs_only:
             self.latency.sent(stamp_ns, self.steady.now().nanoseconds)
-        self.pub_joint.publish(joint_state_message(stamp_ns, q, qd, effort))
-        self.pub_odom.publish(trunk_odometry_message(stamp_ns, self.loop.x))
+        self.pub_joint.publish(joint_state_bytes(stamp_ns, q, qd, effort))
+        self.pub_odom.publish(odometry_bytes(stamp_ns, self.loop.x))
         if inputs_only:
             return
         if self.pub_clock is not None:

@@ -80,6 +80,17 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
         'Hz, marker publication rate (rounded to a whole number of ticks); 0 = off',
         'double', fmin=0.0, fmax=1000.0),
     ParameterSpec(
+        'head_rate', 50.0,
+        'Hz, head pose and twist publication rate (rounded to a whole number of ticks; at '
+        'most the tick rate); 0 = off. For viewers: the analysis computes the head from '
+        'the joint states at every tick (the same function), so no tick needs them',
+        'double', fmin=0.0, fmax=1000.0),
+    ParameterSpec(
+        'imu_rate', 100.0,
+        'Hz, virtual IMU publication rate (rounded to a whole number of ticks): 100 = every '
+        'second step, the samples the sickness node steps its 0.01 s model on',
+        'double', fmin=0.0, fmax=1000.0),
+    ParameterSpec(
         'diagnostics_rate', 1.0,
         'Hz, /diagnostics rate (steady clock)',
         'double', fmin=0.01, fmax=100.0),
@@ -117,9 +128,15 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
         'matched',
         'string'),
     ParameterSpec(
+        'tick_status_every', False,
+        'publish tick_status_topic for every step (true) or only for the steps whose torque '
+        'was not a fresh command (false: policy or held; a step without a status applied '
+        'its fresh command)',
+        'bool'),
+    ParameterSpec(
         'imu', True,
-        'publish the virtual head and trunk IMUs (head_imu_topic, trunk_imu_topic) once '
-        'per step (headneck_plant.imu; compiled at start-up like the step)',
+        'publish the virtual head and trunk IMUs (head_imu_topic, trunk_imu_topic) at '
+        'imu_rate (headneck_plant.imu; compiled at set-up like the step)',
         'bool'),
     ParameterSpec(
         'policy_law', RECEDING,

@@ -21,11 +21,13 @@ the linearization). :class:`Policy` holds it, :func:`encode_policy` /
 Layout (all float64; ``data_offset`` = :data:`HEADER_SIZE`):
 
 - ``data[0:25]``, the header: ``stamp_sec``, ``stamp_nanosec`` (t_s as the two integer halves
-  of builtin_interfaces/Time, both exact in float64), ``dt_ns``, ``steps`` (S), ``tau_min``
+  of builtin_interfaces/Time, both exact in float64), ``dt_ns``, ``steps`` (S, the ticks the
+  law covers; at least the R rows sent), ``tau_min``
   (6, N m), ``tau_max`` (6, N m): the MPC's torque bounds (config/mpc.yaml), the one source the
   plant clips to; ``b_plan`` (9);
-- ``data[25:]``: an S x :data:`FIELDS` row-major array, ``layout.dim`` =
-  ``[('steps', S, S * FIELDS), ('fields', FIELDS, FIELDS)]`` (the MultiArrayLayout meaning);
+- ``data[25:]``: an R x :data:`FIELDS` row-major array, ``layout.dim`` =
+  ``[('steps', R, R * FIELDS), ('fields', FIELDS, FIELDS)]`` (the MultiArrayLayout meaning;
+  R = S, or R = 1 for the compact policy the MPC sends by default: the receding law's row);
   row j = ``u_plan[j]`` (6), ``x_plan[j]`` (12), ``K[j]`` (6 x 12, row-major, N m per unit of
   x), ``Kb[j]`` (6 x 9, row-major, N m per unit of b).
 
@@ -55,7 +57,8 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from headneck_common.conventions import N_BASE_INPUT, N_JOINT_STATE, N_Q, NS_PER_S
+from headneck_common.conventions import (
+    N_BASE_INPUT, N_JOINT_STATE, N_Q, NS_PER_S, TICK_FRESH, TICK_HELD, TICK_POLICY)
 
 N_BASE = N_BASE_INPUT
 HEADER_SIZE = 16 + N_BASE
@@ -89,6 +92,9 @@ class Policy:
         tau_min, tau_max: (6,) torque bounds, N m, applied after the feedback.
         Kb: (S, 6, 9) base-input gains, N m per unit of b; None = zeros (no feedforward).
         b_plan: (9,) base input the plan was solved with; None = zeros.
+        covers: S, the ticks from t_s the law covers; None = the rows sent. More than the
+            rows: a compact policy (the first rows only; the receding law needs row 0), whose
+            rows are then (R, ...) with R < S.
     """
 
     stamp_ns: int
@@ -100,6 +106,7 @@ class Policy:
     tau_max: np.ndarray
     Kb: Optional[np.ndarray] = None
     b_plan: Optional[np.ndarray] = None
+    covers: Optional[int] = None
 
     def __post_init__(self) -> None:
         if self.stamp_ns < 0:
@@ -126,11 +133,18 @@ class Policy:
         if np.any(self.tau_min > self.tau_max):
             raise PolicyError(f'tau_min > tau_max: {self.tau_min.tolist()} '
                               f'{self.tau_max.tolist()}')
+        if self.covers is not None and self.covers < s:
+            raise PolicyError(f'steps: covers {self.covers} < the {s} rows sent')
+
+    @property
+    def rows(self) -> int:
+        """R, the rows of the plan sent (R = S, or fewer in a compact policy)."""
+        return int(self.u.shape[0])
 
     @property
     def steps(self) -> int:
         """S, the number of steps (ticks from t_s) the law covers."""
-        return int(self.u.shape[0])
+        return self.rows if self.covers is None else int(self.covers)
 
     def step_index(self, stamp_ns: int) -> Optional[int]:
         """j = (stamp - t_s) / dt for a tick stamp, None if not on the plan's grid or outside
@@ -153,33 +167,39 @@ class Policy:
 def make_policy(stamp_ns: int, dt_ns: int, u: np.ndarray, x: np.ndarray, K: np.ndarray,
                 tau_min: Sequence[float], tau_max: Sequence[float],
                 steps: Optional[int] = None, Kb: Optional[np.ndarray] = None,
-                b_plan: Optional[np.ndarray] = None) -> Policy:
-    """A :class:`Policy` from a solver's plan: the first ``steps`` rows of u (N, 6), x (N or
-    N + 1, 12), K (N, 6, 12) and Kb (N, 6, 9; None: zeros) (all of them if None; x_N, past the
+                b_plan: Optional[np.ndarray] = None, rows: Optional[int] = None) -> Policy:
+    """A :class:`Policy` from a solver's plan covering ``steps`` ticks (all N if None) with
+    the first ``rows`` rows (default ``steps``; 1: the compact policy of the receding law) of
+    u (N, 6), x (N or N + 1, 12), K (N, 6, 12) and Kb (N, 6, 9; None: zeros) (x_N, past the
     last control, is not part of the law), b_plan (9; None: zeros). Copies the arrays.
 
     Raises:
-        PolicyError: bad shapes, non-finite values, steps outside 1..N.
+        PolicyError: bad shapes, non-finite values, steps outside 1..N, rows outside
+            1..steps.
     """
     u = np.asarray(u, dtype=float)
     n = u.shape[0] if u.ndim == 2 else 0
     s = n if steps is None else int(steps)
     if not MIN_STEPS <= s <= n:
         raise PolicyError(f'steps: {s} outside {MIN_STEPS}..{n} (the plan length)')
-    return Policy(int(stamp_ns), int(dt_ns), u[:s].copy(),
-                  np.array(np.asarray(x, dtype=float)[:s]),
-                  np.array(np.asarray(K, dtype=float)[:s]),
+    r = s if rows is None else int(rows)
+    if not MIN_STEPS <= r <= s:
+        raise PolicyError(f'rows: {r} outside {MIN_STEPS}..{s} (the steps)')
+    return Policy(int(stamp_ns), int(dt_ns), u[:r].copy(),
+                  np.array(np.asarray(x, dtype=float)[:r]),
+                  np.array(np.asarray(K, dtype=float)[:r]),
                   np.array(tau_min, dtype=float), np.array(tau_max, dtype=float),
-                  None if Kb is None else np.array(np.asarray(Kb, dtype=float)[:s]),
-                  None if b_plan is None else np.array(b_plan, dtype=float))
+                  None if Kb is None else np.array(np.asarray(Kb, dtype=float)[:r]),
+                  None if b_plan is None else np.array(b_plan, dtype=float),
+                  None if r == s else s)
 
 
 def encode_policy(policy: Policy) -> Tuple[Dims, int, np.ndarray]:
     """(layout.dim as (label, size, stride), data_offset, data) of ``policy``."""
-    s = policy.steps
+    s = policy.rows
     data = np.empty(HEADER_SIZE + s * FIELDS)
     sec, nanosec = divmod(policy.stamp_ns, NS_PER_S)
-    data[0:4] = (sec, nanosec, policy.dt_ns, s)
+    data[0:4] = (sec, nanosec, policy.dt_ns, policy.steps)
     data[4:10] = policy.tau_min
     data[10:16] = policy.tau_max
     data[16:HEADER_SIZE] = policy.b_plan
@@ -224,22 +244,24 @@ def decode_policy(dims: Sequence[Tuple[str, int, int]], data_offset: int,
     if nanosec >= NS_PER_S:
         raise PolicyError(f'data[1] stamp_nanosec: {nanosec} >= 1e9')
     dt_ns = _integer(arr[2], 'data[2] dt_ns')
-    if _integer(arr[3], 'data[3] steps') != s:
-        raise PolicyError(f'data[3] steps: {arr[3]}, layout.dim says {s}')
+    covers = _integer(arr[3], 'data[3] steps')
+    if covers < s:
+        raise PolicyError(f'data[3] steps: {arr[3]}, fewer than the {s} rows of layout.dim')
     rows = arr[HEADER_SIZE:].reshape(s, FIELDS)
     k0 = N_Q + N_JOINT_STATE
     k1 = k0 + N_Q * N_JOINT_STATE
     return Policy(sec * NS_PER_S + nanosec, dt_ns, rows[:, :N_Q].copy(),
                   rows[:, N_Q:k0].copy(), rows[:, k0:k1].reshape(s, N_Q, N_JOINT_STATE).copy(),
                   arr[4:10].copy(), arr[10:16].copy(),
-                  rows[:, k1:].reshape(s, N_Q, N_BASE).copy(), arr[16:HEADER_SIZE].copy())
+                  rows[:, k1:].reshape(s, N_Q, N_BASE).copy(), arr[16:HEADER_SIZE].copy(),
+                  None if covers == s else covers)
 
 
-FRESH = 'fresh'
+FRESH = TICK_FRESH
 """Tick source: u_k arrived by its deadline."""
-POLICY = 'policy'
+POLICY = TICK_POLICY
 """Tick source: u_k late, the newest policy evaluated at x_k."""
-HELD = 'held'
+HELD = TICK_HELD
 """Tick source: u_k late and no policy covering t_k: the last torque held."""
 TICK_SOURCES = (FRESH, POLICY, HELD)
 
@@ -270,11 +292,12 @@ class PolicyFollower:
 
     def offer(self, policy: Policy, tick_ns: int, t0_ns: int) -> Optional[str]:
         """Keep ``policy`` if it is newer than the held one; returns None (kept) or the reason
-        it is refused: 'malformed' (another dt), 'out_of_order' (older than or as old as the
-        held one), 'future' (solved for a state after the current tick t_k = ``tick_ns``),
-        'stale' (solved for a state before tick 0, ``t0_ns``: the start gate's x_0 copies)."""
-        if policy.dt_ns != self.dt_ns:
-            return 'malformed'
+        it is refused: 'malformed' (another dt, or a compact policy under the plan law, which
+        needs every row), 'out_of_order' (older than or as old as the held one), 'future'
+        (solved for a state after the current tick t_k = ``tick_ns``), 'stale' (solved for a
+        state before tick 0, ``t0_ns``: the start gate's x_0 copies)."""
+        if policy.dt_ns != self.dt_ns or (self.law == PLAN and policy.rows < policy.steps):
+            return 'malformed'    # another dt, or a compact policy for the row-j law
         if self.policy is not None and policy.stamp_ns <= self.policy.stamp_ns:
             return 'out_of_order'
         if policy.stamp_ns > tick_ns:
@@ -295,5 +318,8 @@ class PolicyFollower:
         j = self.policy.step_index(tick_ns)
         if j is None:
             return None
-        tau = self.policy.torque(0 if self.law == RECEDING else j, xj, b)
+        row = 0 if self.law == RECEDING else j
+        if row >= self.policy.rows:
+            return None    # a compact policy has no row j for the plan law
+        tau = self.policy.torque(row, xj, b)
         return j, np.clip(tau, -self.max_torque, self.max_torque)

@@ -46,10 +46,10 @@ def end_tick_of(end_time: float, dt: float) -> Optional[int]:
     return math.ceil(end_time / dt - 1e-9) if end_time > 0.0 else None
 
 
-def marker_every(marker_rate: float, dt: float) -> int:
-    """Ticks between marker messages for ``marker_rate`` Hz (at least 1); 0 = no markers
-    (``marker_rate`` <= 0)."""
-    return max(1, round(1.0 / (marker_rate * dt))) if marker_rate > 0.0 else 0
+def ticks_between(rate: float, dt: float) -> int:
+    """Ticks between the messages of an output sent at ``rate`` Hz with ticks of ``dt`` s (at
+    least 1); 0 = none (``rate`` <= 0)."""
+    return max(1, round(1.0 / (rate * dt))) if rate > 0.0 else 0
 
 
 def start_ready(lockstep: bool, wait_for_subscribers: int, require_perturbation: bool,
@@ -121,7 +121,7 @@ class DeferredDiagnostics:
 
     def activity(self, now_ns: int) -> bool:
         """Tick activity at steady time ``now_ns``; True if a deferred publication is due now
-        (then no longer pending)."""
+        (and clears it)."""
         self.last_activity_ns = now_ns
         due, self.pending = self.pending, False
         return due

@@ -6,7 +6,7 @@ inertia tensors. Joint accelerations are compared over random states, torques an
 motions, including large angles and a moving, rotating trunk.
 
 Norm: for each sample, err = ||qdd_ours - qdd_ref||_inf / ||qdd_ref||_inf; the test asserts
-max over samples < 1e-8 (the issue's bound). Measured on the default body: ~3e-14 (both
+max over samples < 1e-8 (the acceptance bound). Measured on the default body: ~3e-14 (both
 engines), i.e. round-off; the engines agree with each other to the same level.
 """
 
@@ -26,9 +26,9 @@ pytestmark = pytest.mark.unit
 
 CONFIG = Path(__file__).resolve().parents[3] / 'config' / 'body_50th_male.yaml'
 N_SAMPLES = 1000
-"""Random samples per engine (the issue asks for at least 1000)."""
+"""Random samples per engine (at least 1000: the acceptance)."""
 REL_TOL = 1e-8
-"""Max relative joint-acceleration disagreement (inf-norm), the issue's bound."""
+"""Max relative joint-acceleration disagreement (inf-norm), the acceptance bound."""
 Q_RANGE = np.array([1.2, 0.9, 1.4] * 2)
 """rad, uniform +-range per joint (pitch, roll, yaw): the default body's limits."""
 QD_RANGE = 5.0      # rad/s, our choice: several times the rates seen in closed loop

@@ -52,8 +52,9 @@ HANGING_Q0 = np.array([0.5, 0.2, 0.0, -0.4, 0.15, 0.0])
 0.50, 0.33, 0.17, 1.00, 0.67, 1.04 rad against 1.2 / 0.9 / 1.4)."""
 ENERGY_BOUND = 1e-6
 """Max |E(t) - E(0)| over 10 s relative to the swing energy E(0) - V_min (stricter than the
-issue's 1e-4 of |E(0)|). Measured 1.1e-8 with substeps 2 (RK4 error ~ h^4); our bound keeps a
-100x margin for other platforms' round-off yet fails for a 1st-order or wrong scheme."""
+acceptance bound of 1e-4 of |E(0)|). Measured 1.1e-8 with substeps 2 (RK4 error ~ h^4); our
+bound keeps a 100x margin for other platforms' round-off yet fails for a 1st-order or wrong
+scheme."""
 
 
 def test_energy_conserved_hanging_pendulum_fixed_trunk():
@@ -89,7 +90,7 @@ def test_energy_conserved_hanging_pendulum_fixed_trunk():
     assert swing > 0.5                 # J: a real swing, not a system at rest
     assert np.all(q_abs < np.asarray(body.limits.q_max))
     assert drift / swing < ENERGY_BOUND
-    assert drift / abs(e0) < 1e-4      # the issue's bound
+    assert drift / abs(e0) < 1e-4      # the acceptance bound
 
 
 # ---------------------------------------------------------------------------------------------
@@ -174,7 +175,7 @@ def test_roll_yaw_decouple_from_pitch_at_upright():
 
 
 DAMPING = 0.5
-"""N m s/rad on every joint (the issue's example); the default body has none."""
+"""N m s/rad on every joint (an example value, ours); the default body has none."""
 
 
 def _rk4_amplification(z: np.ndarray) -> np.ndarray:
@@ -259,7 +260,7 @@ def test_rk4_stable_on_stiffest_mode(rod_radius):
 
 def test_compiled_step_identical_to_sx():
     """PlantIntegrator(compiled=True) (C via Function.buffer()) against the SX step on random
-    states, torques and perturbations: the issue's bound is 1e-14 relative (measured 0.0, the
+    states, torques and perturbations: the acceptance bound is 1e-14 relative (measured 0.0, the
     C step is compiled without FMA contraction)."""
     body = _body()
     dyn = Dynamics(body)

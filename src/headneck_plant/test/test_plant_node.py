@@ -209,9 +209,11 @@ K_BAD = 40
 
 @pytest.mark.node
 def test_lockstep_matches_offline_integrator_and_rejects_bad_input(env, probe, tmp_path):
+    # head pose, twist and IMUs at every tick (head_rate, imu_rate: the tick rate) to check
+    # each against the offline integrator
     proc, log = start_plant(env, tmp_path, {
         'mode': 'lockstep', 'q0': '[' + ','.join(repr(float(v)) for v in Q0) + ']',
-        'end_time': 0.0, 'diagnostics_rate': 5.0})
+        'end_time': 0.0, 'diagnostics_rate': 5.0, 'head_rate': 200.0, 'imu_rate': 200.0})
     try:
         wait_matched(probe, proc, log, lockstep=True)
         sent_tau: Dict[int, np.ndarray] = {}

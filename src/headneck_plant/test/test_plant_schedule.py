@@ -9,7 +9,7 @@ import pytest
 from headneck_plant.plant_status import NewWarnings
 from headneck_plant.schedule import (
     CATCH_UP_MAX, catch_up_steps, DeferredDiagnostics, DIAG_IDLE_NS, end_tick_of, grid_ceil,
-    marker_every, ResendWatchdog, start_ready, StartGate)
+    ticks_between, ResendWatchdog, start_ready, StartGate)
 
 pytestmark = pytest.mark.unit
 
@@ -106,9 +106,9 @@ def test_end_tick_and_marker_period():
     assert end_tick_of(0.0, 0.005) is None
     assert end_tick_of(1.0, 0.005) == 200          # no float ceiling to 201
     assert end_tick_of(1.0025, 0.005) == 201
-    assert marker_every(0.0, 0.005) == 0
-    assert marker_every(30.0, 0.005) == 7          # round(6.67)
-    assert marker_every(1000.0, 0.005) == 1        # at least every tick
+    assert ticks_between(0.0, 0.005) == 0
+    assert ticks_between(30.0, 0.005) == 7          # round(6.67)
+    assert ticks_between(1000.0, 0.005) == 1        # at least every tick
 
 
 def test_start_ready_needs_every_endpoint_matched():

@@ -82,7 +82,7 @@ def test_make_policy_takes_the_first_steps_and_checks():
     (lambda d, o, x: (d, o, x[:-1]), 'data:'),
     (lambda d, o, x: (d, o, np.concatenate([[0.5], x[1:]])), 'stamp_sec'),
     (lambda d, o, x: (d, o, np.concatenate([x[:1], [2e9], x[2:]])), 'stamp_nanosec'),
-    (lambda d, o, x: (d, o, np.concatenate([x[:3], [S + 1.0], x[4:]])), 'steps'),
+    (lambda d, o, x: (d, o, np.concatenate([x[:3], [S - 1.0], x[4:]])), 'steps'),
     (lambda d, o, x: (d, o, np.concatenate([x[:20], [math.inf], x[21:]])), 'non-finite'),
 ])
 def test_decode_names_the_bad_field(change, field):
@@ -220,6 +220,37 @@ def test_message_round_trip():
     q = policy_from_message(msg)
     assert q.stamp_ns == p.stamp_ns
     np.testing.assert_array_equal(q.K, p.K)
+
+
+def test_the_compact_policy_covers_its_steps_with_row_0():
+    """rows=1 (the MPC's default policy_rows): one row sent, the 25 steps covered; the
+    receding law gives the full policy's torques at every step, the plan law refuses it."""
+    from headneck_plant.policy_msg import PolicyCodec
+    rng = np.random.default_rng(3)
+    u, x = rng.normal(size=(25, 6)), 0.01 * rng.normal(size=(26, 12))
+    K, Kb, b = rng.normal(size=(25, 6, 12)), rng.normal(size=(25, 6, 9)), rng.normal(size=9)
+    full = make_policy(0, DT_NS, u, x, K, [-BOUND] * 6, [BOUND] * 6, 25, Kb, b)
+    compact = make_policy(0, DT_NS, u, x, K, [-BOUND] * 6, [BOUND] * 6, 25, Kb, b, rows=1)
+    assert (compact.rows, compact.steps, full.rows, full.steps) == (1, 25, 25, 25)
+    dims, offset, data = encode_policy(compact)
+    assert dims[0] == ('steps', 1, FIELDS) and data[3] == 25
+    assert data.size == HEADER_SIZE + FIELDS     # 169 values: 1.35 kB instead of 29 kB
+    codec = PolicyCodec()
+    back = codec.read(codec.pack(compact))
+    assert (back.rows, back.steps) == (1, 25)
+    np.testing.assert_array_equal(back.K, compact.K)
+    receding = [PolicyFollower(DT_NS, 100.0, RECEDING) for _ in range(2)]
+    for follower, policy in zip(receding, (full, back)):
+        assert follower.offer(policy, 0, 0) is None
+    xj, bj = 0.02 * rng.normal(size=12), rng.normal(size=9)
+    for j in (0, 7, 24):
+        a, c = (f.torque(j * DT_NS, xj, bj) for f in receding)
+        assert a[0] == c[0] == j
+        np.testing.assert_array_equal(a[1], c[1])
+    assert receding[1].torque(25 * DT_NS, xj, bj) is None      # beyond its steps
+    assert PolicyFollower(DT_NS, 100.0, PLAN).offer(back, 0, 0) == 'malformed'
+    with pytest.raises(PolicyError, match='rows'):
+        make_policy(0, DT_NS, u, x, K, [-BOUND] * 6, [BOUND] * 6, 10, Kb, b, rows=11)
 
 
 def test_base_input_feedforward_follows_a_changed_perturbation():

@@ -31,6 +31,7 @@ from typing import Deque, List, Optional, Tuple
 
 from geometry_msgs.msg import AccelStamped
 from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
@@ -41,9 +42,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Header
 
 from headneck_common.conventions import (
-    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, NS_PER_S, PERTURBATION_TOPIC)
+    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, NS_PER_S, PERTURBATION_TOPIC, WORLD_FRAME)
 from headneck_common.messages import (
     diagnostic_array, diagnostic_status, level_for, ns_to_stamp, stamp_to_ns)
+from headneck_common.wire import accel_bytes
 from headneck_common.node import (
     CLOCK_QOS, declare_node_parameters, DIAGNOSTICS_QOS, PUBLISHER_QOS, ros_init, spin,
     START_QOS)
@@ -120,6 +122,9 @@ class PlayerNode(Node):
         return self.pub.get_subscription_count() >= self.wait_for_subscribers
 
     def _send(self, stamp_ns: int, d) -> None:
+        if self.frame_id == WORLD_FRAME:   # the fixed layout (headneck_common.wire)
+            self.pub.publish(accel_bytes(stamp_ns, np.asarray(d, dtype=float)))
+            return
         msg = AccelStamped()
         msg.header.stamp = ns_to_stamp(stamp_ns)
         msg.header.frame_id = self.frame_id
