@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Run the whole test suite (pure, in-process node and multi-process tests) in the project's own
 # environment, which it creates and builds first (idempotent). Extra arguments go to pytest.
+#   ./scripts/run_tests.sh            everything (what CI runs)
+#   ./scripts/run_tests.sh --quick    the unit and node tiers only: no child processes, no
+#                                     wall-clock timing (the development loop, a few minutes)
 set -eo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 # shellcheck disable=SC1091
@@ -10,4 +13,9 @@ cd "$HEADNECK_ROOT"
 # headneck_common.testing). ROS 2's safe range on Linux is 0..101; 0 is left to other software.
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 101) + 1 ))}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-python -m pytest -p no:cacheprovider "$@"
+tier=()
+if [ "${1:-}" = "--quick" ]; then
+  shift
+  tier=(-m 'not process and not realtime')
+fi
+python -m pytest -p no:cacheprovider "${tier[@]}" "$@"
