@@ -1,16 +1,24 @@
 """Fixtures for every test: the tier markers of the collected tests (pytest.ini ``markers``,
 checked by tests/test_tiers.py) and a DDS domain of the test's own for in-process rclpy."""
 
+import os
 from typing import Dict, List
 
 import pytest
 
-from headneck_common.testing import ros_test_env
+from headneck_common.testing import own_test_domain, ros_test_env
 
 TIERS = ('unit', 'node', 'process', 'realtime')
 """The four tiers of pytest.ini; every test carries at least one."""
 
 _UNTIERED = pytest.StashKey[List[str]]()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """A pytest-xdist worker (``--quick`` runs one per core) takes a DDS domain of its own
+    for its in-process nodes: the run's ROS_DOMAIN_ID is shared by every worker."""
+    if os.environ.get('PYTEST_XDIST_WORKER'):
+        own_test_domain()
 
 
 @pytest.hookimpl(tryfirst=True)

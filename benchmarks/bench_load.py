@@ -35,8 +35,9 @@ time (/proc/stat: a slow host or a slow stack). ``targets`` says, per case, whet
 targets hold: deadline misses <= 0.1 % quiet and <= 1 % with a hog, the head never lost,
 head-pitch VAF >= 95 % against the offline loop, the nodes' CPU together <= 100 % of one CPU.
 ``host_speed`` times a fixed reference workload (benchlib.host_speed) so that two hosts can
-be compared. Prints the JSON; the last line printed is the path of the saved file (default
-bench_results/bench_load.json under the repository root).
+be compared: before each case (in the case's figures) and at the end. Prints the JSON; the
+last line printed is the path of the saved file (default bench_results/bench_load.json under
+the repository root).
 
 Usage (from the repository root, in the development shell; ~5 min with the defaults)::
 
@@ -56,7 +57,7 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import benchlib
 from headneck_bag.bag import read_decoded
-from headneck_bag.trial_summary import read_trial, TICK_TOPICS
+from headneck_bag.trial_summary import read_trial, TICK_TOPICS, TrialNumbers
 from headneck_common.conventions import TICK_STATUS_TOPIC
 from headneck_bringup.stack import load_stack
 
@@ -142,22 +143,22 @@ class StealSampler:
         return inside[-1] - inside[0] if len(inside) >= 2 else None
 
 
-def tick_windows(bag: Path, steal: StealSampler) -> Dict[str, Any]:
-    """Per WINDOW_S of the run: ticks not fresh (policy or held, /headneck/tick_status)
-    and the host's steal seconds; and the steal over the whole run."""
-    stamps: List[Tuple[int, str]] = [
-        (m.stamp.sec * 10**9 + m.stamp.nanosec, m.frame_id)
-        for _, _, m in read_decoded(bag, [TICK_STATUS_TOPIC])]
-    if not stamps:
+def tick_windows(bag: Path, n: TrialNumbers, steal: StealSampler) -> Dict[str, Any]:
+    """Per WINDOW_S of the run (tick 0 to the last tick, wall clock: real-time stamps): ticks
+    not fresh (policy or held: /headneck/tick_status, published for those ticks only) and the
+    host's steal seconds; and the steal over the whole run. Empty without tick 0's stamp."""
+    if n.t0_ns is None or not n.ticks_run or not n.dt_ns:
         return {}
-    stamps.sort()
-    t0, t_end = stamps[0][0] / 1e9, stamps[-1][0] / 1e9
+    not_fresh = [m.stamp.sec + m.stamp.nanosec * 1e-9
+                 for _, _, m in read_decoded(bag, [TICK_STATUS_TOPIC]) if m.frame_id != 'fresh']
+    t0 = n.t0_ns / 1e9
+    t_end = t0 + n.ticks_run * n.dt_ns / 1e9
     windows = []
     start = t0
     while start < t_end:
         stop = min(start + WINDOW_S, t_end)
-        missed = sum(1 for t, f in stamps if start <= t / 1e9 < stop and f != 'fresh')
-        windows.append({'start_s': round(start - t0, 3), 'not_fresh_ticks': missed,
+        windows.append({'start_s': round(start - t0, 3),
+                        'not_fresh_ticks': sum(1 for t in not_fresh if start <= t < stop),
                         'steal_s': steal.steal_between(start, stop)})
         start += WINDOW_S
     return {'window_s': WINDOW_S, 'windows': windows,
@@ -256,6 +257,7 @@ def run_case(case: str, seconds: float, profile: str, work: Path, tick_cpu: int,
     docstring)."""
     bag = work / f'case_{case}'
     cpus = hog_cpus(case, tick_cpu, other_cpu)
+    speed = benchlib.host_speed()       # before the case: the host's speed may change
     setup, env = cold_setup(work) if case == 'cold' else (None, None)
     stack = case_stack(work, case, mpc_config)
     cmd = benchlib.launcher_command(stack, 'realtime', seconds, bag, profile)
@@ -270,7 +272,7 @@ def run_case(case: str, seconds: float, profile: str, work: Path, tick_cpu: int,
         for h in hogs:
             h.terminate()
             h.wait()
-    out: Dict[str, Any] = {'case': case, 'seconds': seconds, 'hog_cpus': cpus,
+    out: Dict[str, Any] = {'case': case, 'seconds': seconds, 'host_speed': speed, 'hog_cpus': cpus,
                            'exit_code': proc.returncode, 'launcher_wall_s': wall}
     if setup is not None:
         out['setup'] = setup
@@ -302,7 +304,7 @@ def run_case(case: str, seconds: float, profile: str, work: Path, tick_cpu: int,
         if value is not None:
             out[f'mpc_{key}'] = value
     out['vaf_pct'] = vaf_against_offline(bag, mpc_config)
-    out['per_window'] = tick_windows(bag, steal)
+    out['per_window'] = tick_windows(bag, n, steal)
     return out
 
 

@@ -12,6 +12,7 @@ import math
 import os
 from pathlib import Path
 import platform
+import statistics
 import subprocess
 import sys
 import threading
@@ -82,22 +83,26 @@ def distribution(values: Sequence[float]) -> Dict[str, float]:
 
 
 HOST_SPEED_N = 1_000_000
-HOST_SPEED_REPEAT = 5
+HOST_SPEED_REPEAT = 15
+"""Repetitions of the reference workload (~40-80 ms each here: ~1 s in all, long enough to
+see a slow stretch of a shared host, which a best of 5 in 0.2 s may sit entirely inside)."""
 
 
 def host_speed() -> Dict[str, Any]:
     """A fixed CPU-bound reference workload timed on this host now (pure Python, one core:
-    ``sum(i * i for i in range(HOST_SPEED_N))``, best of HOST_SPEED_REPEAT), so figures taken
-    on two hosts of one kind can be compared: hosts of one machine kind differ by ~2x. Lower is
-    faster."""
-    best = math.inf
+    ``sum(i * i for i in range(HOST_SPEED_N))``, HOST_SPEED_REPEAT times), so figures taken
+    on two hosts of one kind can be compared: hosts of one machine kind differ by ~2x, and one
+    host's speed varies over minutes. ``python_loop_ms`` is the best repetition (the host's
+    speed), ``median_ms`` the median (how it was during that second). Lower is faster."""
+    times = []
     for _ in range(HOST_SPEED_REPEAT):
         t = time.perf_counter()
         sum(i * i for i in range(HOST_SPEED_N))
-        best = min(best, time.perf_counter() - t)
-    return {'python_loop_ms': round(best * 1e3, 2),
-            'workload': f'sum(i * i for i in range({HOST_SPEED_N})), best of '
-                        f'{HOST_SPEED_REPEAT}, one core'}
+        times.append(time.perf_counter() - t)
+    return {'python_loop_ms': round(min(times) * 1e3, 2),
+            'median_ms': round(statistics.median(times) * 1e3, 2),
+            'workload': f'sum(i * i for i in range({HOST_SPEED_N})), {HOST_SPEED_REPEAT} '
+                        f'times, one core'}
 
 
 def save(summary: Mapping[str, Any], path: Path,

@@ -3,7 +3,8 @@
 # environment, which it creates and builds first (idempotent). Extra arguments go to pytest.
 #   ./scripts/run_tests.sh            everything (what CI runs)
 #   ./scripts/run_tests.sh --quick    the unit and node tiers only: no child processes, no
-#                                     wall-clock timing (the development loop, a few minutes)
+#                                     wall-clock timing, one pytest-xdist worker per core, each
+#                                     on a DDS domain of its own (the development loop)
 set -eo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 # shellcheck disable=SC1091
@@ -16,6 +17,6 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 tier=()
 if [ "${1:-}" = "--quick" ]; then
   shift
-  tier=(-m 'not process and not realtime')
+  tier=(-m 'not process and not realtime' -n auto --dist loadfile)
 fi
 python -m pytest -p no:cacheprovider "${tier[@]}" "$@"

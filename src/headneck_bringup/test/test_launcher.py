@@ -125,6 +125,14 @@ def test_bad_csv_perturbation_names_line(tmp_path):
     assert r.returncode == 2, r.stdout + r.stderr
     assert str(bad) in r.stderr and f'{bad.name}:3: column 2 (ax)' in r.stderr, r.stderr
     assert not (tmp_path / 'bag').exists()  # nothing was started
+    # mm/s^2 in a m/s^2 column: plant and MPC would refuse every sample
+    big = tmp_path / 'mm.csv'
+    big.write_text('t,ax,ay,az,alpha_x,alpha_y,alpha_z\n0,0,0,0,0,0,0\n0.005,981,0,0,0,0,0\n')
+    r = _launch(tmp_path, '--stack', str(_stack(tmp_path)), '--perturbation-csv', str(big),
+                '--duration', '1', '--bag-dir', str(tmp_path / 'bag'))
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert f'{big}: line 3: linear acceleration' in r.stderr, r.stderr
+    assert 'Traceback' not in r.stderr and not (tmp_path / 'bag').exists()
 
 
 def test_shipped_stack_prints_commands(tmp_path):

@@ -3,11 +3,12 @@ acceleration CSVs; ROS-free).
 
 A file is: optional ``# key: value`` comment lines (metadata, before the header; other ``#``
 lines are skipped), one header line of comma-separated column names, then rows of numbers,
-one per line (blank lines skipped). The caller checks the header (names, units) and says which
-columns it needs; the rows are parsed with ``numpy.loadtxt`` (the same correctly rounded
-decimal-to-binary conversion as ``float()``). Every problem is raised as the caller's
-:class:`~headneck_common.user_input.UserInputError` subclass with one line naming the file and
-the line (1-based) and column: ``path:LINE: column C (name): 'abc' is not a number``.
+one per line (blank lines skipped). What spreadsheets write is accepted: a UTF-8 byte-order
+mark, CRLF line ends and double-quoted header cells. The caller checks the header (names,
+units) and says which columns it needs; the rows are parsed with ``numpy.loadtxt`` (the same
+correctly rounded decimal-to-binary conversion as ``float()``). Every problem is raised as the
+caller's :class:`~headneck_common.user_input.UserInputError` subclass with one line naming the
+file and the line (1-based) and column: ``path:LINE: column C (name): 'abc' is not a number``.
 """
 
 from dataclasses import dataclass
@@ -60,6 +61,13 @@ class CsvTable:
         return out
 
 
+def _unquote(cell: str) -> str:
+    """A header cell without the double quotes a spreadsheet may put around it."""
+    if len(cell) >= 2 and cell[0] == cell[-1] == '"':
+        return cell[1:-1].replace('""', '"').strip()
+    return cell
+
+
 def read_table(path: Union[str, Path], header_check: HeaderCheck,
                error: Type[UserInputError] = UserInputError, comments: bool = True,
                exact_fields: bool = True) -> CsvTable:
@@ -80,7 +88,7 @@ def read_table(path: Union[str, Path], header_check: HeaderCheck,
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding='utf-8')
+        text = path.read_text(encoding='utf-8-sig')   # a byte-order mark (Excel) dropped
     except FileNotFoundError:
         raise error(f'{path}: cannot read (no such file)') from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -100,7 +108,7 @@ def read_table(path: Union[str, Path], header_check: HeaderCheck,
                 meta[key.strip()] = value.strip()
                 meta_lines[key.strip()] = i
             continue
-        header, header_line = [c.strip() for c in s.split(',')], i
+        header, header_line = [_unquote(c.strip()) for c in s.split(',')], i
         break
     if header is None:
         raise error(f'{path}:{len(lines) + 1}: empty file (no header line)')

@@ -48,6 +48,8 @@ class DomainCycle:
         self.taken = 0
         self.held: Deque[Tuple[int, int]] = deque()
         """(domain, lock file descriptor) of the reservations, oldest first."""
+        self.kept: List[int] = []
+        """Lock file descriptors of :meth:`take_own`'s reservations (never released)."""
 
     def take(self) -> int:
         """The next domain id (reserved when there is a lock directory)."""
@@ -79,8 +81,31 @@ class DomainCycle:
             os.close(self.held.popleft()[1])      # closing the file releases its lock
         return True
 
+    def take_own(self) -> int:
+        """Reserve a domain for the rest of this process's life and make it ``own`` (never
+        handed out by :meth:`take`): the domain of a test worker's in-process tests when
+        several test processes run side by side (pytest-xdist)."""
+        domain = self.take()
+        for i, (d, fd) in enumerate(self.held):
+            if d == domain:     # out of the rotation: kept until the process ends
+                del self.held[i]
+                self.kept.append(fd)
+                break
+        self.own = str(domain)
+        return domain
+
 
 _DOMAINS = DomainCycle(os.getpid() ^ random.getrandbits(32), os.environ.get('ROS_DOMAIN_ID'))
+
+
+def own_test_domain() -> int:
+    """Reserve a domain for this test process's in-process tests, set it as its
+    ``ROS_DOMAIN_ID`` (with localhost discovery) and return it: each pytest-xdist worker
+    calls this before its first test, so two workers' in-process nodes never meet."""
+    domain = _DOMAINS.take_own()
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    return domain
 
 
 def ros_test_env(extra: Optional[Mapping[str, str]] = None) -> Dict[str, str]:

@@ -35,3 +35,14 @@ def test_concurrent_processes_skip_each_others_domains(tmp_path):
     assert all(d in DOMAIN_IDS for d in a + b)
     first.take()                         # the oldest reservation of `first` is released now
     assert DomainCycle(seed=3, lock_dir=tmp_path).take() == a[0]
+
+
+def test_a_workers_own_domain_stays_reserved_and_is_never_handed_out(tmp_path):
+    # two pytest-xdist workers: each keeps its own domain for good, however many it hands out
+    worker = DomainCycle(seed=5, lock_dir=tmp_path)
+    own = worker.take_own()
+    assert worker.own == str(own)
+    handed = [worker.take() for _ in range(3 * len(DOMAIN_IDS))]
+    assert own not in handed
+    other = DomainCycle(seed=5, lock_dir=tmp_path)
+    assert own not in [other.take() for _ in range(len(DOMAIN_IDS) - HELD_DOMAINS - 1)]

@@ -16,7 +16,8 @@ import numpy as np
 
 from headneck_common.bag_reader import BagError, read_decoded, topic_types
 from headneck_common.conventions import NS_PER_S, PERTURBATION_TOPIC
-from perturbation_player.profiles import check_rate, ProfileError, SampledProfile, uniform_rate
+from perturbation_player.profiles import (
+    check_magnitudes, check_rate, ProfileError, SampledProfile, uniform_rate)
 
 ACCEL_TYPE = 'geometry_msgs/msg/AccelStamped'
 """Schema name of the topic (as stored in rosbag2 MCAP files)."""
@@ -79,4 +80,5 @@ def load_bag(path: Union[str, Path], topic: str = PERTURBATION_TOPIC,
     where = f'{path}: topic {topic}'
     file_rate = uniform_rate(t, where, lambda i: f'message {i} (by stamp)')
     check_rate(file_rate, rate, where, 'header stamps')
+    check_magnitudes(d, where, lambda i: f'message {i} (by stamp)')
     return SampledProfile(path.stem, f'bag {path.name} topic {topic}', d, file_rate, 'bag')

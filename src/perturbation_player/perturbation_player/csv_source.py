@@ -7,7 +7,8 @@ import numpy as np
 
 from headneck_common.csvio import CsvTable, read_table
 from perturbation_player.profiles import (
-    CHANNELS, check_rate, N_CHANNELS, ProfileError, SampledProfile, uniform_rate)
+    CHANNELS, check_magnitudes, check_rate, N_CHANNELS, ProfileError, SampledProfile,
+    uniform_rate)
 
 UNIT_ALIASES: Dict[str, Tuple[str, ...]] = {
     't': ('s',),
@@ -38,7 +39,8 @@ def load_csv(path: Union[str, Path], rate: Optional[float] = None) -> SampledPro
     Raises:
         ProfileError: naming the file and line (and column) of the first problem: missing or
             unknown column, wrong unit, wrong field count, non-numeric or non-finite value,
-            non-increasing or non-uniform time, wrong rate, no data rows.
+            non-increasing or non-uniform time, wrong rate, no data rows, an acceleration beyond
+            the bounds of plant and MPC (profiles.check_magnitudes).
     """
     path = Path(path)
     where = str(path)
@@ -77,6 +79,7 @@ def load_csv(path: Union[str, Path], rate: Optional[float] = None) -> SampledPro
     file_rate = uniform_rate(t, where, lambda i: f'line {int(table.lines[i])}')
     check_rate(file_rate, declared, where, 't column vs "# rate:" comment')
     check_rate(file_rate, rate, where, 't column')
+    check_magnitudes(table.data[:, 1:], where, lambda i: f'line {int(table.lines[i])}')
     return SampledProfile(path.stem, f'CSV {path.name}', table.data[:, 1:], file_rate, 'csv')
 
 

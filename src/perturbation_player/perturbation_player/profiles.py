@@ -17,7 +17,7 @@ from typing import Callable, Optional, Sequence, Tuple
 
 import numpy as np
 
-from headneck_common.conventions import TICK_DT
+from headneck_common.conventions import MAX_ANGULAR_ACCEL, MAX_LINEAR_ACCEL, TICK_DT
 from headneck_common.user_input import UserInputError
 
 CHANNELS: Tuple[str, ...] = ('ax', 'ay', 'az', 'alpha_x', 'alpha_y', 'alpha_z')
@@ -198,3 +198,23 @@ def check_rate(rate: float, expected: Optional[float], where: str, what: str) ->
     """Raise a ProfileError if ``expected`` (Hz) is given and rate differs by > 1e-6 relative."""
     if expected is not None and abs(rate - expected) > 1e-6 * expected:
         raise ProfileError(f'{where}: {what}: wrong rate {rate:.9g} Hz, expected {expected:g} Hz')
+
+
+def check_magnitudes(d: np.ndarray, where: str, row_name: Callable[[int], str],
+                     max_linear: float = MAX_LINEAR_ACCEL,
+                     max_angular: float = MAX_ANGULAR_ACCEL) -> None:
+    """Raise ProfileError at the first sample of ``d`` (n, 6) whose linear acceleration norm
+    exceeds ``max_linear`` (m/s^2) or whose angular acceleration norm exceeds ``max_angular``
+    (rad/s^2): the bounds above which plant and MPC refuse a perturbation (a car gives under
+    ~20 m/s^2), so a file beyond them would run a trial without an input. ``row_name(i)``
+    names sample i (a line, a message)."""
+    for cols, limit, what, unit in ((slice(0, 3), max_linear, 'linear', 'm/s^2'),
+                                    (slice(3, 6), max_angular, 'angular', 'rad/s^2')):
+        norm = np.linalg.norm(d[:, cols], axis=1)
+        over = np.flatnonzero(norm > limit)
+        if over.size:
+            i = int(over[0])
+            names = ','.join(CHANNELS[cols])
+            raise ProfileError(f'{where}: {row_name(i)}: {what} acceleration |{names}| '
+                               f'{norm[i]:.6g} {unit} > {limit:g} {unit}, the bound of plant '
+                               'and MPC (wrong unit or column?)')

@@ -85,6 +85,13 @@ BAD = {
     'empty': ([], r'empty file \(no header line\)'),
     'header_only': (['# just a comment', HEADER], r'no data rows after the header'),
     'one_row': ([HEADER] + _rows(1), r'need at least 2 samples'),
+    # the bounds plant and MPC refuse above (|a| 50 m/s^2, |alpha| 100 rad/s^2): e.g. mm/s^2
+    'implausible_linear': ([HEADER] + _rows(3) + ['0.015000,1e6,0,0,0,0,0'],
+                           r'line 5: linear acceleration \|ax,ay,az\| 1e\+06 m/s\^2 > 50 '
+                           r'm/s\^2'),
+    'implausible_angular': ([HEADER] + _rows(2) + ['0.010000,0,0,0,90,0,-90'],
+                            r'line 4: angular acceleration \|alpha_x,alpha_y,alpha_z\| 127.279 '
+                            r'rad/s\^2 > 100 rad/s\^2'),
 }
 
 
@@ -95,6 +102,17 @@ def test_bad_csv(tmp_path, case):
     with pytest.raises(ProfileError, match=pattern) as info:
         load_csv(path)
     assert str(path) in str(info.value)
+
+
+def test_csv_as_a_spreadsheet_exports_it(tmp_path):
+    # Excel's "CSV UTF-8": a byte-order mark, CRLF line ends, quoted header cells
+    lines = ['"t [s]","ax","ay","az","alpha_x","alpha_y","alpha_z"'] + _rows()
+    path = tmp_path / 'excel.csv'
+    path.write_bytes(b'\xef\xbb\xbf' + '\r\n'.join(lines).encode() + b'\r\n')
+    plain = load_csv(_write(tmp_path, 'plain.csv', [HEADER] + _rows()))
+    q = load_csv(path)
+    assert q.rate == pytest.approx(200.0)
+    np.testing.assert_array_equal(q.data, plain.data)
 
 
 def test_csv_expected_rate_and_missing_file(tmp_path):
@@ -169,6 +187,13 @@ def test_bad_bags(tmp_path):
     _write_bag(frame, d, stamps, frame='trunk')
     with pytest.raises(ProfileError, match="frame_id 'trunk', expected world"):
         load_bag(frame)
+    big = tmp_path / 'big'
+    bad = d.copy()
+    bad[7, 0] = 9.81e3        # mm/s^2 written as m/s^2
+    _write_bag(big, bad, stamps)
+    with pytest.raises(ProfileError, match=r'topic /trunk/accel: message 7 \(by stamp\): '
+                                           r'linear acceleration .* > 50 m/s\^2'):
+        load_bag(big)
     with pytest.raises(ProfileError, match='missing: no such file or directory'):
         load_bag(tmp_path / 'missing')
     junk = tmp_path / 'junk.mcap'
