@@ -6,7 +6,7 @@ _hn_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 source "$_hn_root/.venv/bin/activate"
 # shellcheck disable=SC1091
 source "$_hn_root/.venv/local_setup.sh"
-for _p in headneck_common headneck_plant headneck_mpc perturbation_player headneck_analysis headneck_bag headneck_monitor headneck_bringup; do
+for _p in headneck_common headneck_plant headneck_mpc perturbation_player headneck_analysis headneck_bag headneck_monitor headneck_vehicle headneck_bringup; do
   PYTHONPATH="$_hn_root/src/$_p${PYTHONPATH:+:$PYTHONPATH}"
 done
 export PYTHONPATH

@@ -176,6 +176,21 @@ def test_sickness_bad_csv(corpus, tmp_path, name, needles):
     assert not out.exists()
 
 
+@pytest.mark.parametrize('name, needles', [
+    ('empty.csv', [':1: empty file']),
+    ('imu_columns.csv', [':1: missing column(s) ax, ay, az']),
+    ('imu_nan.csv', [':4: column 4 (fz)', 'not finite']),
+    ('not_a_bag', ['cannot read']),
+])
+def test_vehicle_import_bad_recording(corpus, tmp_path, name, needles):
+    out = tmp_path / 'trunk.csv'
+    columns = 't=t,ax=fx,ay=fy,az=fz' if name == 'imu_nan.csv' else None
+    r = _run('headneck_vehicle', 'vehicle', 'import', corpus / name, '-o', out,
+             *(['--columns', columns] if columns else []))
+    _assert_bad_input(r, corpus / name, needles)
+    assert not out.parent.joinpath('trunk.json').exists() and not out.exists()
+
+
 @pytest.mark.parametrize('command, name, needles', [
     ('info', 'cut_bag', ['metadata.yaml', 'bag repair']),
     ('info', 'not_a_bag', ['metadata.yaml']),

@@ -1,0 +1,148 @@
+"""``vehicle import``: an IMU recording of a drive as the stack's trunk CSV.
+
+::
+
+    vehicle import drive.csv|BAG -o trunk.csv [--mount auto|ROLL,PITCH,YAW] [--seat X,Y,Z]
+        [--imu-topic T] [--speed-topic T]
+        [--accel-unit m/s2|g] [--gyro-unit rad/s|deg/s] [--frame flu|frd|ned]
+        [--gravity included|removed] [--facing forward|rear] [--columns t=time,ax=...]
+
+Writes ``trunk.csv`` (the player's trunk CSV: 200 Hz, t from the recording's first sample,
+m/s^2 and rad/s^2; run it with ``launch_trial --perturbation-csv trunk.csv``, in real time or
+``--mode lockstep``), beside it ``trunk.json`` (what was done: input, rate, mount with its
+confidence, gravity, gyro bias, filters, warnings) and ``trunk.png`` (the trunk acceleration
+over the drive). Bad input: exit 2, one line naming the file and line, nothing written.
+"""
+
+import argparse
+import json
+import math
+from pathlib import Path
+import sys
+from typing import List, Optional
+
+import numpy as np
+
+from headneck_common.user_input import run_cli
+from headneck_vehicle.bag_input import is_bag, read_bag
+from headneck_vehicle.mount import estimate_mount, Mount, rpy_matrix
+from headneck_vehicle.plot import plot_trunk
+from headneck_vehicle.recording import (
+    ACCEL_UNITS, FRAMES, GYRO_UNITS, parse_columns, read_csv, Recording, VehicleInputError)
+from headneck_vehicle.trunk import OUTPUT_RATE, trunk_perturbation, uniform
+from perturbation_player.csv_source import write_csv
+
+
+def _triple(text: str, option: str) -> np.ndarray:
+    try:
+        v = np.array([float(x) for x in text.split(',')])
+    except ValueError:
+        v = np.array([])
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise VehicleInputError(f'{option}: {text!r}: expected three numbers A,B,C')
+    return v
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='vehicle', description=__doc__.split('\n\n')[0])
+    sub = p.add_subparsers(dest='command', required=True)
+    imp = sub.add_parser('import', help='an IMU CSV of a drive -> the trunk CSV')
+    imp.add_argument('recording', type=Path,
+                     help='IMU CSV (t,ax,ay,az,wx,wy,wz[,speed]) or rosbag2 bag (directory, '
+                          '.mcap or .db3) with a sensor_msgs/Imu topic')
+    imp.add_argument('--imu-topic', help='bag: the Imu topic (default: the only one)')
+    imp.add_argument('--speed-topic',
+                     help='bag: Odometry / TwistStamped topic of the speed (default: the only '
+                          'one, none without)')
+    imp.add_argument('-o', '--out', type=Path, required=True, help='trunk CSV to write')
+    imp.add_argument('--mount', default='auto',
+                     help='auto (default: found from the data) or ROLL,PITCH,YAW in deg: the '
+                          'device in the vehicle frame, R = Rz(yaw) Ry(pitch) Rx(roll) '
+                          '(--mount=-10,0,90 with a leading minus)')
+    imp.add_argument('--seat', default='0,0,0',
+                     help='X,Y,Z m: the seat point from the IMU, vehicle frame (default '
+                          '0,0,0; with a leading minus write --seat=-0.8,0.4,0.3)')
+    imp.add_argument('--accel-unit', choices=sorted(ACCEL_UNITS), default='m/s2')
+    imp.add_argument('--gyro-unit', choices=sorted(GYRO_UNITS), default='rad/s')
+    imp.add_argument('--frame', choices=FRAMES, default='flu',
+                     help='device axes: flu (x forward, y left, z up) or frd / ned (x forward, '
+                          'y right, z down)')
+    imp.add_argument('--gravity', choices=('included', 'removed'), default='included',
+                     help='included: specific force (REP-145, a device at rest reads +g up)')
+    imp.add_argument('--facing', choices=('forward', 'rear'), default='forward')
+    imp.add_argument('--columns', default=None,
+                     help='the file\'s names of our columns: t=time,ax=acc_x,... ')
+    return p
+
+
+CSV_ONLY = {'accel_unit': 'm/s2', 'gyro_unit': 'rad/s', 'frame': 'flu', 'columns': None}
+"""Options of CSV recordings and their defaults (a bag's Imu message fixes units and axes)."""
+
+
+def read_recording(args: argparse.Namespace) -> Recording:
+    """The recording of ``args.recording``: a bag (bag_input.is_bag) or an IMU CSV."""
+    if is_bag(args.recording):
+        given = [k for k, v in CSV_ONLY.items() if getattr(args, k) != v]
+        if given:
+            raise VehicleInputError(f'--{given[0].replace("_", "-")} applies to CSV '
+                                    'recordings; a bag\'s Imu message is in m/s^2, rad/s, '
+                                    'REP-103 axes')
+        return read_bag(args.recording, args.imu_topic, args.speed_topic)
+    if args.imu_topic or args.speed_topic:
+        raise VehicleInputError('--imu-topic / --speed-topic apply to bags')
+    return read_csv(args.recording, parse_columns(args.columns), args.accel_unit,
+                    args.gyro_unit, args.frame)
+
+
+def run_import(args: argparse.Namespace) -> int:
+    rec = read_recording(args)
+    seat = _triple(args.seat, '--seat')
+    if args.mount == 'auto':
+        if args.gravity == 'removed':
+            raise VehicleInputError('--mount auto finds up from gravity: with --gravity removed '
+                                    'give --mount ROLL,PITCH,YAW')
+        _, f, w, speed = uniform(rec)
+        mount = estimate_mount(f, w, rec.rate, speed)
+    else:
+        angles = [math.radians(a) for a in _triple(args.mount, '--mount')]
+        mount = Mount(rpy_matrix(*angles), 'given', 'given')
+    trunk = trunk_perturbation(rec, mount, seat, args.gravity == 'included', args.facing)
+    warnings = rec.warnings + mount.warnings
+    sidecar = {
+        'input': str(args.recording), 'output': str(args.out),
+        'input_rate_hz': round(rec.rate, 6), 'input_samples': int(rec.t.size),
+        'duration_s': round(float(rec.t[-1] - rec.t[0]), 6),
+        'output_rate_hz': OUTPUT_RATE, 'output_samples': int(trunk.d.shape[0]),
+        't0_s': rec.t0 + trunk.t0, 'frame': args.frame, 'accel_unit': args.accel_unit,
+        'gyro_unit': args.gyro_unit, 'speed': rec.speed is not None,
+        'gravity': args.gravity, 'gravity_removed_m_s2': round(trunk.gravity, 6),
+        'gyro_bias_rad_s': np.round(trunk.gyro_bias, 9).tolist(),
+        'anti_alias_hz': trunk.cutoff, 'mount': mount.as_dict(),
+        'seat_from_imu_m': seat.tolist(), 'facing': args.facing,
+        'trunk': 'level, facing ' + args.facing + '; grade and bank in the acceleration',
+        'warnings': warnings,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    write_csv(args.out, trunk.d, OUTPUT_RATE)
+    args.out.with_suffix('.json').write_text(json.dumps(sidecar, indent=2) + '\n',
+                                             encoding='utf-8')
+    plot_trunk(trunk.d, OUTPUT_RATE, args.out.with_suffix('.png'),
+               f'trunk acceleration of {args.recording.name} (seat '
+               f'{",".join(f"{x:g}" for x in seat)} m, mount {mount.method})')
+    for w in warnings:
+        print(f'vehicle: warning: {w}', file=sys.stderr)
+    m = sidecar['mount']
+    print(f'vehicle: {rec.t.size} samples at {rec.rate:.4g} Hz -> {args.out} '
+          f'({trunk.d.shape[0]} at {OUTPUT_RATE:g} Hz); mount {m["method"]} roll, pitch, yaw '
+          f'{", ".join(f"{a:.1f}" for a in m["roll_pitch_yaw_deg"])} deg, confidence '
+          f'{m["confidence"]}')
+    return 0
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = parser().parse_args(argv)
+    return run_cli('vehicle', lambda: run_import(args))
+
+
+if __name__ == '__main__':
+    sys.exit(main())
