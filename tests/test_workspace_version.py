@@ -2,6 +2,7 @@
 alike, and CHANGELOG.md has an entry for the versions before it."""
 
 import configparser
+import json
 from pathlib import Path
 import re
 import xml.etree.ElementTree as ET
@@ -26,7 +27,9 @@ def _versions():
 
 def test_one_workspace_version():
     found = _versions()
-    assert len(PACKAGES) == 8 and len(set(found.values())) == 1, found
+    listed = json.loads((ROOT / 'colcon.meta').read_text())['names']
+    assert {p.name for p in PACKAGES} == set(listed), listed     # every package, built
+    assert len(set(found.values())) == 1, found
 
 
 def test_changelog_lists_earlier_versions():
