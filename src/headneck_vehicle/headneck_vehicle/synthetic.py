@@ -49,11 +49,11 @@ GYRO_NOISE = 3e-4
 
 def device_csv(path: Path, rate: float, mount_rpy_deg: Sequence[float], noise: float = 1.0,
                bias: float = 0.01, grade: float = 0.0, speed: bool = True,
-               seed: int = 1) -> np.ndarray:
-    """Write the drive as a device mounted at ``mount_rpy_deg`` would record it (``noise``
-    times the noise densities above, a gyro bias in rad/s); returns the seat's specific force
-    truth."""
-    t, f, w, v, seat_f = drive(rate, grade=grade)
+               seed: int = 1, seconds: float = 120.0) -> np.ndarray:
+    """Write the drive (``seconds`` long) as a device mounted at ``mount_rpy_deg`` would record
+    it (``noise`` times the noise densities above, a gyro bias in rad/s); returns the seat's
+    specific force truth."""
+    t, f, w, v, seat_f = drive(rate, seconds, grade)
     r = rpy_matrix(*np.radians(mount_rpy_deg))       # device -> vehicle
     rng = np.random.default_rng(seed)
     band = math.sqrt(rate / 2.0)
