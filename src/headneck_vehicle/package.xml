@@ -9,6 +9,8 @@
 
   <exec_depend>headneck_common</exec_depend>
   <exec_depend>perturbation_player</exec_depend>
+  <exec_depend>headneck_plant</exec_depend>
+  <exec_depend>headneck_analysis</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 

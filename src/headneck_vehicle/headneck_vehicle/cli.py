@@ -1,4 +1,5 @@
-"""``vehicle import``: an IMU recording of a drive as the stack's trunk CSV.
+"""``vehicle import`` / ``vehicle run``: an IMU recording of a drive as the stack's trunk CSV,
+and the occupant's ride of it.
 
 ::
 
@@ -11,7 +12,10 @@ Writes ``trunk.csv`` (the player's trunk CSV: 200 Hz, t from the recording's fir
 m/s^2 and rad/s^2; run it with ``launch_trial --perturbation-csv trunk.csv``, in real time or
 ``--mode lockstep``), beside it ``trunk.json`` (what was done: input, rate, mount with its
 confidence, gravity, gyro bias, filters, warnings) and ``trunk.png`` (the trunk acceleration
-over the drive). Bad input: exit 2, one line naming the file and line, nothing written.
+over the drive). ``vehicle run RECORDING --out DIR [--body BODY]`` imports into DIR, then
+rides the occupant through the offline closed loop (:mod:`headneck_vehicle.occupant`) and
+writes ``report.md``, ``ride.png`` and ``ride.json`` (exit 1 if the head left the body
+limits). Bad input: exit 2, one line naming the file and line, nothing written.
 """
 
 import argparse
@@ -19,10 +23,11 @@ import json
 import math
 from pathlib import Path
 import sys
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 import numpy as np
 
+from headneck_common.conventions import TICK_DT
 from headneck_common.user_input import run_cli
 from headneck_vehicle.bag_input import is_bag, read_bag
 from headneck_vehicle.mount import estimate_mount, Mount, rpy_matrix
@@ -43,10 +48,8 @@ def _triple(text: str, option: str) -> np.ndarray:
     return v
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='vehicle', description=__doc__.split('\n\n')[0])
-    sub = p.add_subparsers(dest='command', required=True)
-    imp = sub.add_parser('import', help='an IMU CSV of a drive -> the trunk CSV')
+def _recording_args(imp: argparse.ArgumentParser) -> None:
+    """The options of reading a recording and making its trunk perturbation."""
     imp.add_argument('recording', type=Path,
                      help='IMU CSV (t,ax,ay,az,wx,wy,wz[,speed]) or rosbag2 bag (directory, '
                           '.mcap or .db3) with a sensor_msgs/Imu topic')
@@ -54,7 +57,6 @@ def parser() -> argparse.ArgumentParser:
     imp.add_argument('--speed-topic',
                      help='bag: Odometry / TwistStamped topic of the speed (default: the only '
                           'one, none without)')
-    imp.add_argument('-o', '--out', type=Path, required=True, help='trunk CSV to write')
     imp.add_argument('--mount', default='auto',
                      help='auto (default: found from the data) or ROLL,PITCH,YAW in deg: the '
                           'device in the vehicle frame, R = Rz(yaw) Ry(pitch) Rx(roll) '
@@ -72,6 +74,20 @@ def parser() -> argparse.ArgumentParser:
     imp.add_argument('--facing', choices=('forward', 'rear'), default='forward')
     imp.add_argument('--columns', default=None,
                      help='the file\'s names of our columns: t=time,ax=acc_x,... ')
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='vehicle', description=__doc__.split('\n\n')[0])
+    sub = p.add_subparsers(dest='command', required=True)
+    imp = sub.add_parser('import', help='a recording -> the trunk CSV')
+    _recording_args(imp)
+    imp.add_argument('-o', '--out', type=Path, required=True, help='trunk CSV to write')
+    run = sub.add_parser('run', help='a recording -> the occupant\'s ride and its report')
+    _recording_args(run)
+    run.add_argument('--out', type=Path, required=True,
+                     help='directory: trunk.csv/.json/.png, report.md, ride.png, ride.json')
+    run.add_argument('--body', type=Path, help='body YAML (default body_50th_male.yaml)')
+    run.add_argument('--progress', action='store_true', help='a progress bar on stderr')
     return p
 
 
@@ -94,7 +110,9 @@ def read_recording(args: argparse.Namespace) -> Recording:
                     args.gyro_unit, args.frame)
 
 
-def run_import(args: argparse.Namespace) -> int:
+def import_recording(args: argparse.Namespace, out: Path) -> Tuple[np.ndarray, dict]:
+    """Import ``args.recording``; write ``out`` (trunk CSV) and its .json and .png; the trunk
+    perturbation (m, 6) and the sidecar."""
     rec = read_recording(args)
     seat = _triple(args.seat, '--seat')
     if args.mount == 'auto':
@@ -109,7 +127,7 @@ def run_import(args: argparse.Namespace) -> int:
     trunk = trunk_perturbation(rec, mount, seat, args.gravity == 'included', args.facing)
     warnings = rec.warnings + mount.warnings
     sidecar = {
-        'input': str(args.recording), 'output': str(args.out),
+        'input': str(args.recording), 'output': str(out),
         'input_rate_hz': round(rec.rate, 6), 'input_samples': int(rec.t.size),
         'duration_s': round(float(rec.t[-1] - rec.t[0]), 6),
         'output_rate_hz': OUTPUT_RATE, 'output_samples': int(trunk.d.shape[0]),
@@ -122,26 +140,50 @@ def run_import(args: argparse.Namespace) -> int:
         'trunk': 'level, facing ' + args.facing + '; grade and bank in the acceleration',
         'warnings': warnings,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_csv(args.out, trunk.d, OUTPUT_RATE)
-    args.out.with_suffix('.json').write_text(json.dumps(sidecar, indent=2) + '\n',
-                                             encoding='utf-8')
-    plot_trunk(trunk.d, OUTPUT_RATE, args.out.with_suffix('.png'),
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_csv(out, trunk.d, OUTPUT_RATE)
+    out.with_suffix('.json').write_text(json.dumps(sidecar, indent=2) + '\n', encoding='utf-8')
+    plot_trunk(trunk.d, OUTPUT_RATE, out.with_suffix('.png'),
                f'trunk acceleration of {args.recording.name} (seat '
                f'{",".join(f"{x:g}" for x in seat)} m, mount {mount.method})')
     for w in warnings:
         print(f'vehicle: warning: {w}', file=sys.stderr)
     m = sidecar['mount']
-    print(f'vehicle: {rec.t.size} samples at {rec.rate:.4g} Hz -> {args.out} '
+    print(f'vehicle: {rec.t.size} samples at {rec.rate:.4g} Hz -> {out} '
           f'({trunk.d.shape[0]} at {OUTPUT_RATE:g} Hz); mount {m["method"]} roll, pitch, yaw '
           f'{", ".join(f"{a:.1f}" for a in m["roll_pitch_yaw_deg"])} deg, confidence '
-          f'{m["confidence"]}')
+          f'{m["confidence"]}', flush=True)
+    return trunk.d, sidecar
+
+
+def run_import(args: argparse.Namespace) -> int:
+    """``vehicle import``."""
+    import_recording(args, args.out)
+    return 0
+
+
+def run_ride(args: argparse.Namespace) -> int:
+    """``vehicle run``: import into ``args.out``, the occupant's ride, its report."""
+    from headneck_plant.model import default_body_path, load_body
+    from headneck_vehicle.occupant import ride, write_report
+    load_body(args.body or default_body_path())       # a bad body file before anything is written
+    d, sidecar = import_recording(args, args.out / 'trunk.csv')
+    run = ride(d, args.body, args.progress)
+    report = write_report(run, args.out, str(args.recording), sidecar)
+    print(f'vehicle: ride of {run.t.size * TICK_DT:.1f} s at x{run.real_time_factor:.1f} real '
+          f'time; head MSI {run.sickness["head"]["msi_final_percent"]:.3g} %, trunk '
+          f'{run.sickness["trunk"]["msi_final_percent"]:.3g} %; report {report}')
+    if not run.completed:
+        print('vehicle: the head left the body limits: the ride stopped there', file=sys.stderr)
+        return 1
     return 0
 
 
 def main(argv: Optional[List[str]] = None) -> int:
     args = parser().parse_args(argv)
-    return run_cli('vehicle', lambda: run_import(args))
+    if args.command == 'import':
+        return run_cli('vehicle', lambda: run_import(args))
+    return run_cli('vehicle', lambda: run_ride(args))
 
 
 if __name__ == '__main__':

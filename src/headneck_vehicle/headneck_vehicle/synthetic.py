@@ -17,6 +17,10 @@ SEAT = np.array([-0.8, 0.4, 0.3])
 """m, seat point from the IMU (ours: an IMU ahead of and below the driver)."""
 
 
+MIN_SECONDS = 40.0
+"""s: the shortest drive (6 s at rest, 10 s speeding up, 12 s braking, 8 s at rest)."""
+
+
 def drive(rate: float, seconds: float = 120.0, grade: float = 0.0
           ) -> Tuple[np.ndarray, ...]:
     """A drive with a known truth: at rest 6 s, speed up to ~14 m/s, left and right turns,
@@ -24,6 +28,9 @@ def drive(rate: float, seconds: float = 120.0, grade: float = 0.0
 
     Returns (t, f_vehicle at the IMU, w_vehicle, speed, a_seat truth), vehicle frame,
     specific force with gravity (REP-145), at ``rate``."""
+    if seconds < MIN_SECONDS:
+        raise ValueError(f'a drive of {seconds} s: at least {MIN_SECONDS} s (rest, speed-up, '
+                         'stop)')
     t = np.arange(int(seconds * rate)) / rate
     ramp = np.clip((t - 6.0) / 10.0, 0, 1) - np.clip((t - (seconds - 20.0)) / 12.0, 0, 1)
     moving = 3 * ramp ** 2 - 2 * ramp ** 3                     # smooth start and stop

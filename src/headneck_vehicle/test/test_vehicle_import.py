@@ -159,3 +159,24 @@ def test_bad_options(tmp_path, capsys):
         assert main(['import', str(path), '-o', str(out)] + args) == 2
         assert needle in capsys.readouterr().err
         assert not out.exists()
+
+
+def test_run_rides_the_occupant_and_writes_its_report(tmp_path, capsys):
+    csv = tmp_path / 'drive.csv'
+    device_csv(csv, 50.0, [0.0, 10.0, 30.0], seconds=40.0)
+    out = tmp_path / 'ride'
+    assert main(['run', str(csv), '--out', str(out)]) == 0
+    figures = json.loads((out / 'ride.json').read_text())
+    # the last sample of the 50 Hz drive is at 39.98 s
+    assert figures['completed'] and figures['duration_s'] == pytest.approx(40.0, abs=0.05)
+    for key in ('head', 'trunk'):
+        assert figures['sickness'][key]['msi_final_percent'] >= 0.0
+    assert figures['head_pitch_deg']['rms'] > 0.0 and figures['head_roll_deg']['rms'] > 0.0
+    text = (out / 'report.md').read_text()
+    assert '| head |' in text and '| trunk |' in text and 'confidence high' in text
+    assert all((out / n).stat().st_size > 1000 for n in ('ride.png', 'trunk.png', 'trunk.csv'))
+    assert 'report' in capsys.readouterr().out
+    bad = tmp_path / 'body.yaml'
+    bad.write_text('body: [oops\n')
+    assert main(['run', str(csv), '--out', str(tmp_path / 'b'), '--body', str(bad)]) == 2
+    assert not (tmp_path / 'b').exists()
