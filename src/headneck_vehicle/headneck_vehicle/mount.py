@@ -29,6 +29,7 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
+from scipy.spatial.transform import Rotation
 
 MOUNT_CUTOFF = 2.0
 """Hz, low-pass of the signals the mount is fitted to (ours: vehicle manoeuvres are below
@@ -50,24 +51,19 @@ MEDIUM_SPREAD_DEG = 5.0
 
 
 def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll), angles in rad."""
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch),
-                              math.sin(pitch), math.cos(yaw), math.sin(yaw))
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
+    """R = Rz(yaw) Ry(pitch) Rx(roll), angles in rad (the stack's trunk convention)."""
+    return Rotation.from_euler('ZYX', [yaw, pitch, roll]).as_matrix()
 
 
 def matrix_rpy(r: np.ndarray) -> Tuple[float, float, float]:
     """(roll, pitch, yaw) in rad of R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    return (math.atan2(r[2, 1], r[2, 2]), -math.asin(max(-1.0, min(1.0, r[2, 0]))),
-            math.atan2(r[1, 0], r[0, 0]))
+    yaw, pitch, roll = Rotation.from_matrix(r).as_euler('ZYX')
+    return float(roll), float(pitch), float(yaw)
 
 
 def rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     """Angle (deg) of the rotation a^T b: how far apart two mounts are."""
-    c = (np.trace(a.T @ b) - 1.0) / 2.0
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+    return math.degrees(Rotation.from_matrix(a.T @ b).magnitude())
 
 
 @dataclass
@@ -128,10 +124,8 @@ def static_mask(f: np.ndarray, w: np.ndarray, rate: float,
         var = np.convolve(f[:, j] ** 2, kernel, 'valid') - mean ** 2
         calm &= var < STATIC_FORCE_STD ** 2
     calm &= np.convolve(quiet.astype(float), kernel, 'valid') > 1.0 - 1e-9
-    mask = np.zeros(f.shape[0], dtype=bool)
-    for start in np.flatnonzero(calm):
-        mask[start:start + n] = True
-    return mask
+    # every sample of a calm window: window starts calm[k] cover samples k .. k + n - 1
+    return np.convolve(calm.astype(float), np.ones(n), 'full')[:f.shape[0]] > 0.5
 
 
 def _plane(up: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
