@@ -34,11 +34,18 @@ Measured:
   wall second of the loop.
 - Closed-loop RMS of head pitch (rad) and head x (m) relative to the trunk
   (``Dynamics.head``: angles[0], displacement[0]).
+- ``timing``: the cost of neuromuscular timing (``--timing on``, default): the settings of
+  ``--timing-config`` (default config/mpc_b8ec_timing_fit.yaml: weights fitted with their
+  timing) with their timing (:class:`headneck_mpc.timed.TimedController`, the plant with its
+  motor path) and the same settings with zero timing, on the same stretch of the profile and
+  over the whole profile offline: feedback, preparation and total per tick, the offline real-
+  time factor, and their ratios with / without (targets: tick p99 at most 1.5x, offline
+  speed at least 0.7x).
 
 Usage (repository root, development shell; do not run on a loaded machine)::
 
     python benchmarks/bench_mpc.py [--seconds 10] [--profile ap_0p3_4p0] [--ipopt-every 20]
-        [--converged-seconds 10] [--openmp on|off] [--output PATH]
+        [--converged-seconds 10] [--openmp on|off] [--timing on|off] [--output PATH]
 
 Prints the JSON; the last line printed is the path of the saved JSON (default
 bench_results/bench_mpc.json under the repository root).
@@ -69,9 +76,10 @@ def _rms(v: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(v))))
 
 
-def _rti_loop(rti, plant, d, ipopt, every):
+def _rti_loop(rti, plant, d, ipopt, every, motor=None):
     """One closed loop; returns states, torques, per-tick feedback and prepare times (ms) and
-    the IPOPT times and torque differences at every ``every``-th state."""
+    the IPOPT times and torque differences at every ``every``-th state. ``motor``: the plant's
+    motor path (neuromuscular timing) between the command and the torque."""
     n_ticks = len(d)
     x = np.zeros(24)
     xs = np.empty((n_ticks + 1, 24))
@@ -93,7 +101,7 @@ def _rti_loop(rti, plant, d, ipopt, every):
             u_i = ipopt.make_step(x, d[k])
             ipopt_ms.append(1e3 * (clock() - t_i))
             ipopt_du.append(float(np.max(np.abs(u_i - u))))
-        x = plant.step(x, u, d[k])
+        x = plant.step(x, u if motor is None else motor.step(u), d[k])
         xs[k + 1] = x
     return xs, us, fb, prep, ipopt_ms, ipopt_du
 
@@ -113,6 +121,11 @@ def main() -> None:
     parser.add_argument('--config', type=Path, default=None, help='MPC settings YAML')
     parser.add_argument('--offline', choices=('on', 'off'), default='on',
                         help='time the offline closed loop over the whole profile')
+    parser.add_argument('--timing', choices=('on', 'off'), default='on',
+                        help='compare the OCP with and without neuromuscular timing')
+    parser.add_argument('--timing-config', type=Path, default=None,
+                        help='MPC settings YAML with a timing: section (default: '
+                        'config/mpc_b8ec_timing_fit.yaml)')
     benchlib.add_output(parser, 'bench_mpc')
     args = parser.parse_args()
     n_ticks = int(round(args.seconds / DT))
@@ -233,11 +246,48 @@ def main() -> None:
                 'converged_head_pitch_rad': _rms(ref.head_pitch),
                 'converged_head_x_m': _rms(ref.head_x)},
         'max_abs_torque': float(np.max(np.abs(us))),
+        'timing': (_timing_costs(args.timing_config, plant, plant_dyn, d, args.profile)
+                   if args.timing == 'on' else None),
         'targets': {'feedback_p99_ms': 0.1, 'total_p99_ms': 0.8, 'speedup_vs_ipopt': 1000.0,
                     'rms_diff_vs_converged_max': 5e-3, 'offline_realtime_factor': 10.0},
         'machine': benchlib.machine('platform', 'python', 'cpus', 'loadavg_1m'),
     }
     benchlib.save(summary, args.output)
+
+
+def _timing_costs(path, plant, plant_dyn, d, profile):
+    """The ``timing`` figures (module docstring): one OCP with and without its timing."""
+    from headneck_analysis.simulator import simulate
+    from headneck_mpc.timed import make_rti
+    from headneck_plant.neuromuscular import MotorPath, NeuromuscularTiming
+    path = path or config_path('mpc_b8ec_timing_fit.yaml', 'headneck_mpc')
+    timed = replace(load_mpc_settings(path), feedback_budget_ms=math.inf)
+    out = {'config': str(path), 'timing_s': timed.timing.as_dict()}
+    d_all = load_profile(profile).samples(DT)
+    for key, s in (('without', replace(timed, timing=NeuromuscularTiming())),
+                   ('with', timed)):
+        t0 = time.perf_counter()
+        ctrl = make_rti(s, prediction_dynamics(s))
+        build = time.perf_counter() - t0
+        motor = None if s.timing.is_zero else MotorPath(s.timing, None, DT)
+        xs, _, fb, prep, _, _ = _rti_loop(ctrl, plant, d, None, 0, motor)
+        total = np.asarray(fb) + np.asarray(prep)
+        ctrl.reset()
+        sim = simulate(ctrl, plant_dyn, d_all, plant=plant)
+        out[key] = {'build_s': build, 'feedback_ms': benchlib.distribution(fb[1:]),
+                    'prepare_ms': benchlib.distribution(prep[1:]),
+                    'total_ms': benchlib.distribution(total[1:]),
+                    'offline_realtime_factor': len(d_all) * DT / sim.wall_time,
+                    'offline_completed': sim.completed,
+                    'head_pitch_rms_rad': _rms(plant_dyn.validation_signals(xs)['pitch'])}
+    w, wo = out['with'], out['without']
+    out['ratio_with_vs_without'] = {
+        'feedback_p99': w['feedback_ms']['p99'] / wo['feedback_ms']['p99'],
+        'total_p99': w['total_ms']['p99'] / wo['total_ms']['p99'],
+        'total_p50': w['total_ms']['p50'] / wo['total_ms']['p50'],
+        'offline_speed': w['offline_realtime_factor'] / wo['offline_realtime_factor']}
+    out['targets'] = {'tick_p99_ratio_max': 1.5, 'offline_speed_ratio_min': 0.7}
+    return out
 
 
 if __name__ == '__main__':

@@ -21,3 +21,4 @@ fit:
   torque_reference: gravity   # as mpc.yaml torque_reference (the linear path must match)
   ga_objective: angles # GA stage objective: angles = RMSE of head pitch (the paper, section
                        #   2.3); signals = mean normalised RMSE of the four head signals (ours)
+  timing: false        # true: fit activation (10-40 ms) and total delay (15-35 ms) as well

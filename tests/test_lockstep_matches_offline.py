@@ -1,5 +1,7 @@
 """A lockstep trial over topics (launch_trial, four processes) reproduces the in-process offline
-loop (headneck_analysis.simulator) with the same profile, body and MPC settings to round-off.
+loop (headneck_analysis.simulator) with the same profile, body and MPC settings to round-off:
+with the default settings and with neuromuscular timing (``--mpc-config`` of the timed fit:
+the MPC's delayed senses and efference copy, the plant's motor path).
 
 The only difference between the two is transport: the MPC node rebuilds the trunk state from
 /trunk/odom (rpy -> quaternion -> rpy, ~1e-16 rad) and every value crosses CDR as float64
@@ -24,7 +26,7 @@ from headneck_plant.dynamics import Dynamics
 from headneck_plant.model import default_body_path, load_body
 from headneck_plant.loop_settings import reorder_joints
 from headneck_mpc.ocp import load_mpc_settings, prediction_dynamics
-from headneck_mpc.solver import RtiController
+from headneck_mpc.timed import make_rti
 from perturbation_player.signals import load_profile
 from headneck_analysis.simulator import simulate, SimulationSettings
 from headneck_bag.trial_summary import read_topics
@@ -38,51 +40,57 @@ DT_NS = 5_000_000
 TOL = 1e-9          # see the module docstring
 
 
-def _offline(n: int):
-    settings = load_mpc_settings(config_path('mpc.yaml', 'headneck_mpc'))
+def _offline(n: int, config: str):
+    settings = load_mpc_settings(config_path(config, 'headneck_mpc'))
     # as the MPC node in lockstep: no feedback time budget (the plant waits)
     settings = replace(settings, feedback_budget_ms=math.inf)
-    controller = RtiController(settings, prediction_dynamics(settings))
+    controller = make_rti(settings, prediction_dynamics(settings))
     d = load_profile(PROFILE).samples(0.005)[:n]
     plant_dyn = Dynamics(load_body(default_body_path()))
     return simulate(controller, plant_dyn, d, SimulationSettings()), d
 
 
-def test_lockstep_trial_reproduces_the_offline_loop(tmp_path):
+@pytest.mark.parametrize('config', ['mpc.yaml', 'mpc_b8ec_timing_fit.yaml'])
+def test_lockstep_trial_reproduces_the_offline_loop(tmp_path, config):
     n = int(round(DURATION / 0.005))
     bag_dir = tmp_path / 'bag'
+    res, d = _offline(n, config)     # first: it compiles what the MPC node then finds cached
+    assert res.completed
     r = subprocess.run([sys.executable, '-m', 'headneck_bringup.launcher', '--stack',
                         str(ROOT / 'config' / 'stack.yaml'), '--mode', 'lockstep',
                         '--profile', PROFILE, '--duration', str(DURATION), '--bag-dir',
-                        str(bag_dir), '--no-progress'],
+                        str(bag_dir), '--no-progress', '--mpc-config',
+                        str(config_path(config, 'headneck_mpc'))],
                        env=ros_test_env(), capture_output=True, text=True, timeout=170)
     assert r.returncode == 0, r.stdout + r.stderr
     speed = re.search(r'speed-up x([0-9.]+)', r.stdout)
     assert speed, r.stdout
     print(f'lockstep speed-up (plant tick rate x dt) x{speed.group(1)}')
 
-    res, d = _offline(n)
-    assert res.completed
     topics = read_topics(bag_dir, ['/headneck/joint_states', '/headneck/torque_cmd',
                                    '/trunk/accel'])
     states = {s: m for s, m in topics['/headneck/joint_states']}
     cmds = {s: m for s, m in topics['/headneck/torque_cmd']}
     accels = {s: m for s, m in topics['/trunk/accel']}
-    x_err = u_err = d_err = 0.0
+    x_err = u_err = d_err = a_err = 0.0
     for k in range(n):
         s = k * DT_NS
         st, cmd, acc = states[s], cmds[s], accels[s]
         xj = np.concatenate([reorder_joints(st.name, st.position),
                              reorder_joints(st.name, st.velocity)])
         u = reorder_joints(cmd.name, cmd.effort)
+        if k + 1 < n:      # joint_states effort: the torque applied over the tick before
+            a_err = max(a_err, float(np.max(np.abs(
+                reorder_joints(states[s + DT_NS].name, states[s + DT_NS].effort)
+                - res.applied[k]))))
         dk = np.array([acc.accel.linear.x, acc.accel.linear.y, acc.accel.linear.z,
                        acc.accel.angular.x, acc.accel.angular.y, acc.accel.angular.z])
         x_err = max(x_err, float(np.max(np.abs(xj - res.x[k, :12]))))
         u_err = max(u_err, float(np.max(np.abs(u - res.u[k]))))
         d_err = max(d_err, float(np.max(np.abs(dk - d[k]))))
-    print(f'max |x_topics - x_offline| {x_err:.3g}, |u| {u_err:.3g} N m, |d| {d_err:.3g} '
-          f'over {n} ticks')
+    print(f'{config}: max |x_topics - x_offline| {x_err:.3g}, |u| {u_err:.3g} N m, applied '
+          f'torque {a_err:.3g} N m, |d| {d_err:.3g} over {n} ticks')
     assert d_err == 0.0                      # the same samples, float64 over CDR
-    assert x_err < TOL and u_err < TOL, (x_err, u_err)
+    assert x_err < TOL and u_err < TOL and a_err < TOL, (x_err, u_err, a_err)
     # the loop did something: torques well away from zero, so the comparison is not trivial
     assert float(np.max(np.abs(res.u))) > 0.1

@@ -18,6 +18,7 @@ from headneck_analysis.fit_objective import _map, FastObjective
 from headneck_analysis.linearized import MpcWeights
 from headneck_analysis.metrics import compare
 from headneck_common.conventions import HEAD_SIGNALS
+from headneck_plant.neuromuscular import NeuromuscularTiming
 
 
 IDENTIFIABILITY_LOSS = 0.1
@@ -126,25 +127,28 @@ def linear_vafs(obj: FastObjective, theta: np.ndarray, trials: Sequence[Trial]
     return out
 
 
-def _nonlinear_run(args: Tuple[MpcWeights, Trial, str, Optional[str], Optional[Path]]
-                   ) -> Dict[str, np.ndarray]:
+def _nonlinear_run(args: Tuple[MpcWeights, Trial, str, Optional[str], Optional[Path],
+                               Optional[NeuromuscularTiming]]) -> Dict[str, np.ndarray]:
     from headneck_plant.dynamics import Dynamics
     from headneck_plant.model import default_body_path, load_body
     from headneck_analysis.simulator import make_controller, simulate
-    weights, trial, kind, torque_reference, mpc_config = args
+    weights, trial, kind, torque_reference, mpc_config, timing = args
     dyn = Dynamics(load_body(default_body_path()))
     res = simulate(make_controller(kind, dyn, weights, mpc_config=mpc_config,
-                                   torque_reference=torque_reference), dyn, trial.d)
+                                   torque_reference=torque_reference, timing=timing),
+                   dyn, trial.d)
     return res.signals
 
 
 def nonlinear_runs(weights: MpcWeights, trials: Sequence[Trial], controller: str = 'rti',
                    workers: int = 2, executor: Optional[Executor] = None,
-                   torque_reference: Optional[str] = None, mpc_config: Optional[Path] = None
+                   torque_reference: Optional[str] = None, mpc_config: Optional[Path] = None,
+                   timing: Optional[NeuromuscularTiming] = None
                    ) -> List[Dict[str, np.ndarray]]:
-    """Head signals of full nonlinear simulations (plant + ``controller`` with ``weights`` over
-    the settings of ``mpc_config``) driven by each trial's perturbation."""
-    items = [(weights, t, controller, torque_reference, mpc_config) for t in trials]
+    """Head signals of full nonlinear simulations (plant + ``controller`` with ``weights``, and
+    ``timing`` if given, over the settings of ``mpc_config``) driven by each trial's
+    perturbation."""
+    items = [(weights, t, controller, torque_reference, mpc_config, timing) for t in trials]
     own = executor is None and len(items) > 1 and workers > 1
     ex = ProcessPoolExecutor(min(workers, len(items))) if own else executor
     try:
@@ -164,10 +168,12 @@ def confirm_nonlinear(weights: MpcWeights, trials: Sequence[Trial], controller: 
                       skip_periods: int = 1, workers: int = 2,
                       executor: Optional[Executor] = None,
                       torque_reference: Optional[str] = None,
-                      mpc_config: Optional[Path] = None) -> Dict[str, Dict[str, float]]:
+                      mpc_config: Optional[Path] = None,
+                      timing: Optional[NeuromuscularTiming] = None
+                      ) -> Dict[str, Dict[str, float]]:
     """VAF (%) per trial and signal of full nonlinear simulations with ``weights`` and
-    ``torque_reference`` (pass the fit's; None: the controller's default) over the MPC
-    settings of ``mpc_config`` (default the installed mpc.yaml)."""
+    ``torque_reference`` (pass the fit's; None: the controller's default) and ``timing`` (None:
+    the settings') over the MPC settings of ``mpc_config`` (default the installed mpc.yaml)."""
     runs = nonlinear_runs(weights, trials, controller, workers, executor, torque_reference,
-                          mpc_config)
+                          mpc_config, timing)
     return _vafs_of(trials, runs, skip_periods)

@@ -4,7 +4,7 @@ Usage::
 
     fit --trials exp_1p2.csv exp_2p0.csv ... [--validate other.csv ...] [--config fit.yaml]
         --out fitted_weights.yaml [--checkpoint fit.ckpt.json] [--workers 2] [--no-confirm]
-        [--bounds-from-data]
+        [--bounds-from-data] [--timing]
     fit --published happee2017_b8ec [--body body.yaml] [--mpc-config mpc.yaml] --out w.yaml
     fit --published happee2017_b8ec --timing --out timed.yaml
     fit --published LatEC --out lateral.yaml        # head roll: the roll weights
@@ -19,11 +19,18 @@ from pathlib import Path
 import sys
 from typing import Dict, Optional, Sequence
 
+import yaml
 
 from headneck_analysis.experiment import read_csv
 from headneck_analysis.fitting import (
     confirm_nonlinear, fit, identifiability_table, load_fit_settings)
 from headneck_common.user_input import run_cli, UserInputError
+
+
+def res_timing(res):
+    """The NeuromuscularTiming of a FitResult (None without a timing fit)."""
+    from headneck_plant.neuromuscular import NeuromuscularTiming
+    return None if res.timing is None else NeuromuscularTiming(**res.timing)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -36,8 +43,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--body', type=Path,
                    help='with --published: body YAML (default the MPC settings\' body)')
     p.add_argument('--timing', action='store_true',
-                   help='with --published: fit the neuromuscular timing (total delay, '
-                        'activation) with the weights (headneck_analysis.fit_timing)')
+                   help='also fit the neuromuscular timing (total delay, activation) with the '
+                        'weights (--published: headneck_analysis.fit_timing; --trials: the '
+                        'fit settings\' timing, on the timed linear loop)')
     p.add_argument('--no-global', action='store_true',
                    help='with --published: local least squares from the starts only')
     p.add_argument('--validate', type=Path, nargs='*', default=(), help='held-out trial CSVs')
@@ -81,15 +89,15 @@ def _run(args: argparse.Namespace) -> int:
         if args.timing:
             from headneck_analysis import fit_timing
             _, lines = fit_timing.run(readings, args.out, args.mpc_config, args.body,
-                                      quiet=args.quiet)
+                                      quiet=args.quiet, confirm=not args.no_confirm)
             print('\n'.join(lines))
             return 0
         _, lines = run(readings, args.out, args.mpc_config, args.body,
                        PublishedFitSettings(global_search=not args.no_global))
         print('\n'.join(lines))
         return 0
-    if args.body is not None or args.no_global or args.timing:
-        raise UserInputError('fit: --body, --no-global and --timing go with --published')
+    if args.body is not None or args.no_global:
+        raise UserInputError('fit: --body and --no-global go with --published')
     from headneck_analysis.mpc_adapter import data_bounds, write_mpc_config, write_weights_yaml
     from headneck_common.resources import config_path
     settings = load_fit_settings(args.config or config_path('fit.yaml', 'headneck_analysis'))
@@ -97,6 +105,8 @@ def _run(args: argparse.Namespace) -> int:
         settings = replace(settings, workers=args.workers)
     if args.no_confirm:
         settings = replace(settings, confirm=False)
+    if args.timing:
+        settings = replace(settings, timing=True)    # validates (controller rti)
     trials = [read_csv(p) for p in args.trials]
     mpc_config, extra = args.mpc_config, {}
     if args.bounds_from_data:
@@ -126,11 +136,18 @@ def _run(args: argparse.Namespace) -> int:
             vv = confirm_nonlinear(res.weights, val, settings.controller,
                                    settings.skip_periods, settings.workers,
                                    torque_reference=settings.torque_reference,
-                                   mpc_config=mpc_config)
+                                   mpc_config=mpc_config, timing=res_timing(res))
             lines.append(f'VAF validation (nonlinear): {json.dumps(_round(vv))}')
     table = identifiability_table(res.identifiability)
     lines += ['identifiability:'] + table.splitlines()
+    if res.timing is not None:
+        lines.insert(1, 'neuromuscular timing (s, the total delay in whole ticks, motor delay '
+                     f'fixed): {json.dumps({k: round(v, 6) for k, v in res.timing.items()})}')
     write_weights_yaml(res.weights, args.out, 'headneck fit result\n' + '\n'.join(lines), extra)
+    if res.timing is not None:
+        with args.out.open('a', encoding='utf-8') as fh:
+            fh.write(yaml.safe_dump({'timing': {k: round(v, 6) for k, v in res.timing.items()}},
+                                    sort_keys=False))
     summary = args.out.with_suffix('.fit.json')
     summary.write_text(json.dumps(res.summary(), indent=1, default=float), encoding='utf-8')
     csv = args.out.with_suffix('.identifiability.csv')

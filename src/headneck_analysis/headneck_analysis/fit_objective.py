@@ -18,10 +18,12 @@ import numpy as np
 from headneck_analysis.experiment import Trial
 from headneck_analysis.linearized import LinearModel, MpcWeights, PAPER_WEIGHTS
 from headneck_analysis.linear_loop import closed_loop
+from headneck_analysis.timed_loop import timed_closed_loop
 from headneck_analysis.metrics import (
     frf, FRF_OBJECTIVES, frf_objectives, normalised_rmse, steady_window)
 from headneck_common.conventions import HEAD_SIGNALS
 from headneck_common.user_input import load_yaml, UserInputError
+from headneck_plant.neuromuscular import NeuromuscularTiming
 
 
 class FitConfigError(UserInputError):
@@ -51,6 +53,25 @@ FIXED_WEIGHT = 'q_upper_pitch'
 
 DEFAULT_PARAMETERS: Tuple[str, ...] = tuple(p for p in PAPER_WEIGHTS if p != FIXED_WEIGHT)
 """The fitted weights: the paper's six pitch weights except :data:`FIXED_WEIGHT`."""
+
+TIMING_PARAMETERS: Tuple[str, ...] = ('activation', 'total_delay')
+"""The timing parameters a fit with ``timing`` adds (s, fitted in log10 like the weights)."""
+TIMING_BOUNDS: Dict[str, Tuple[float, float]] = {'activation': (0.010, 0.040),
+                                                 'total_delay': (0.015, 0.035)}
+"""s, their search box (docs/references.md, "Neuromuscular timing": activation 10-40 ms;
+total delay = sensory 5-25 ms + :data:`MOTOR_DELAY`)."""
+MOTOR_DELAY = 0.010
+"""s, the motor delay a timing fit holds (only the total delay is identified: with the
+efference copy the split does not change the response; ours 10 ms, an electromechanical delay
+of neck muscles)."""
+
+
+def timing_of(values: Dict[str, float], dt: float) -> NeuromuscularTiming:
+    """The timing of fitted ``activation`` and ``total_delay`` (s): the total rounded to
+    whole ticks of ``dt``, of which :data:`MOTOR_DELAY` is the motor delay."""
+    total = round(values['total_delay'] / dt) * dt
+    motor = min(MOTOR_DELAY, total)
+    return NeuromuscularTiming(round(total - motor, 9), motor, values['activation'])
 
 
 def scale_invariant(weights: Dict[str, float], reference: str = FIXED_WEIGHT
@@ -85,6 +106,10 @@ class FitSettings:
             the MPC's ``torque_reference``, config/mpc.yaml).
         ga_objective: the GA stage objective, a key of :data:`GA_OBJECTIVES` (default
             ``angles``, the paper's).
+        timing: also fit the neuromuscular timing (:data:`TIMING_PARAMETERS` within
+            :data:`TIMING_BOUNDS`) on the linear loop with timing
+            (:mod:`headneck_analysis.timed_loop`); the confirmation then runs the RTI MPC
+            with the fitted timing (controller ``rti`` only).
     """
 
     parameters: Tuple[str, ...] = DEFAULT_PARAMETERS
@@ -101,6 +126,7 @@ class FitSettings:
     controller: str = 'rti'
     torque_reference: str = 'gravity'
     ga_objective: str = 'angles'
+    timing: bool = False
 
     def __post_init__(self) -> None:
         names = MpcWeights.from_dict({}).as_dict()
@@ -127,6 +153,11 @@ class FitSettings:
             raise FitConfigError(f'fit.skip_periods: integer >= 0, got {self.skip_periods!r}')
         if self.controller not in ('rti', 'linear'):
             raise FitConfigError(f"fit.controller: 'rti' or 'linear', got {self.controller!r}")
+        if not isinstance(self.timing, bool):
+            raise FitConfigError(f'fit.timing: true or false, got {self.timing!r}')
+        if self.timing and self.controller != 'rti':
+            raise FitConfigError("fit.timing: the confirmation needs fit.controller 'rti' (the "
+                                 'linear controller has no neuromuscular timing)')
         if self.ga_objective not in GA_OBJECTIVES:
             raise FitConfigError(f'fit.ga_objective: one of {", ".join(GA_OBJECTIVES)}, got '
                                  f'{self.ga_objective!r}')
@@ -155,13 +186,17 @@ def load_fit_settings(path: Path) -> FitSettings:
 class FastObjective:
     """Picklable objectives on the linearized closed loop for a set of trials.
 
-    ``theta`` = log10 of the weights ``parameters`` (other weights from ``base``);
-    ``ga_objective`` selects :meth:`time_cost` (:data:`GA_OBJECTIVES`).
+    ``theta`` = log10 of the weights ``parameters`` (other weights from ``base``), with
+    ``timing`` followed by log10 of :data:`TIMING_PARAMETERS` (s; the loop is then
+    :func:`headneck_analysis.timed_loop.timed_closed_loop`, first order); ``ga_objective``
+    selects :meth:`time_cost` (:data:`GA_OBJECTIVES`). ``parameters`` (the attribute) names
+    every entry of theta.
     """
 
     def __init__(self, model: LinearModel, base: MpcWeights, horizon: int,
                  parameters: Sequence[str], trials: Sequence[Trial], skip_periods: int,
-                 torque_reference: str = 'gravity', ga_objective: str = 'angles') -> None:
+                 torque_reference: str = 'gravity', ga_objective: str = 'angles',
+                 timing: bool = False) -> None:
         if ga_objective not in GA_OBJECTIVES:
             raise FitConfigError(f'ga_objective: one of {", ".join(GA_OBJECTIVES)}, got '
                                  f'{ga_objective!r}')
@@ -173,7 +208,9 @@ class FastObjective:
         self.torque_reference = torque_reference
         self.base = base
         self.horizon = horizon
-        self.parameters = tuple(parameters)
+        self.n_weights = len(parameters)
+        self.timed = timing
+        self.parameters = tuple(parameters) + (TIMING_PARAMETERS if timing else ())
         self.trials = list(trials)
         self.skip = skip_periods
         self.frf_exp = [frf(t, skip_periods) for t in self.trials]
@@ -181,13 +218,25 @@ class FastObjective:
 
     def weights(self, theta: np.ndarray) -> MpcWeights:
         """Weights of a log10 parameter vector."""
-        return MpcWeights.from_dict(dict(zip(self.parameters, 10.0 ** np.asarray(theta))),
-                                    self.base)
+        w = 10.0 ** np.asarray(theta)[:self.n_weights]
+        return MpcWeights.from_dict(dict(zip(self.parameters, w)), self.base)
+
+    def timing(self, theta: np.ndarray) -> Optional[NeuromuscularTiming]:
+        """The timing of a parameter vector (None without ``timing``)."""
+        if not self.timed:
+            return None
+        values = 10.0 ** np.asarray(theta)[self.n_weights:]
+        return timing_of(dict(zip(TIMING_PARAMETERS, values)), self.model.dt)
 
     def responses(self, theta: np.ndarray) -> Optional[List[Trial]]:
         """Model head signals for every trial, or None if the loop is unstable."""
-        cl = closed_loop(self.model, self.weights(theta), self.horizon, self.torque_reference,
-                         channels=self.channels)
+        timing = self.timing(theta)
+        if timing is not None:
+            cl = timed_closed_loop(self.model, self.weights(theta), self.horizon, timing,
+                                   self.torque_reference)
+        else:
+            cl = closed_loop(self.model, self.weights(theta), self.horizon,
+                             self.torque_reference, channels=self.channels)
         idx = cl.reachable(list(self.channels))
         if np.max(np.abs(np.linalg.eigvals(cl.a[np.ix_(idx, idx)]))) >= 1.0:
             return None

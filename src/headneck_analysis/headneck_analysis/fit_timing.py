@@ -177,12 +177,13 @@ def table_lines(rows: Sequence[Dict[str, float]]) -> List[str]:
 
 
 def run(readings: Sequence[PublishedFrf], out, mpc_config=None, body=None,
-        settings: TimingFitSettings = TimingFitSettings(), quiet: bool = False
-        ) -> Tuple[TimingFitResult, List[str]]:
+        settings: TimingFitSettings = TimingFitSettings(), quiet: bool = False,
+        confirm: bool = True) -> Tuple[TimingFitResult, List[str]]:
     """The ``fit --published NAME --timing`` command's work: fit over the MPC settings of
     ``mpc_config`` (default mpc.yaml; its weights are the start) and ``body``; write the weights
-    YAML ``out`` (with a ``timing:`` section, s) and ``<out>.fit.json``; the result and its
-    summary lines."""
+    YAML ``out`` (with a ``timing:`` section, s) and ``<out>.fit.json``; with ``confirm``, run
+    ``out`` in the nonlinear loop (:func:`headneck_analysis.timing_confirm.confirm`); the
+    result and its summary lines."""
     import json
     import sys
     from pathlib import Path
@@ -222,4 +223,8 @@ def run(readings: Sequence[PublishedFrf], out, mpc_config=None, body=None,
         'cost_by_total_delay_ms': res.cost_by_delay, 'at_bounds': res.at_bounds,
         'rows': res.rows, 'evaluations': res.evaluations, 'seconds': res.seconds},
         indent=1), encoding='utf-8')
+    if confirm:
+        from headneck_analysis.timing_confirm import confirm as confirm_nonlinear
+        say('nonlinear confirmation (the first run compiles the timed MPC: about 1.5 min)')
+        lines += confirm_nonlinear(out, readings, body)
     return res, lines + [f'wrote {out}, {summary}']

@@ -55,7 +55,8 @@ from headneck_analysis.fit_checks import (  # noqa: F401 (re-exported)
     identifiability_table, IDENTIFIABILITY_LOSS, linear_vafs, nonlinear_runs)
 from headneck_analysis.fit_objective import (  # noqa: F401 (re-exported)
     _frf_costs_call, _map, DEFAULT_PARAMETERS, FAILED, FastObjective, FIXED_WEIGHT, FitConfigError,
-    FitSettings, GA_OBJECTIVES, is_failure, load_fit_settings, scale_invariant)
+    FitSettings, GA_OBJECTIVES, is_failure, load_fit_settings, scale_invariant, TIMING_BOUNDS,
+    TIMING_PARAMETERS)
 
 
 @dataclass
@@ -74,6 +75,9 @@ class FitResult:
             fitted trials' inputs at the final weights (its faithfulness there).
         identifiability: :func:`identifiability` at the final weights.
         mpc: the MPC settings the fit used (horizon, dt, substeps, torque reference, file).
+        timing: the fitted neuromuscular timing (s, ``NeuromuscularTiming.as_dict``), None
+            without ``settings.timing``; ``parameters`` and ``theta`` then end with log10 of
+            :data:`TIMING_PARAMETERS`.
         times: wall time per stage, s.
         evaluations: objective evaluations per stage; ``ga_failed``, ``minimax_failed``:
             evaluations that failed or were not finite (caught, never used as numbers),
@@ -94,11 +98,13 @@ class FitResult:
     mpc: Dict[str, Any] = field(default_factory=dict)
     times: Dict[str, float] = field(default_factory=dict)
     evaluations: Dict[str, int] = field(default_factory=dict)
+    timing: Optional[Dict[str, float]] = None
 
     def summary(self) -> Dict[str, Any]:
         """Plain-data summary (JSON/YAML-safe)."""
         out = asdict(self)
-        out['weights'] = {p: 10.0 ** t for p, t in zip(self.parameters, self.theta)}
+        out['weights'] = {p: 10.0 ** t for p, t in zip(self.parameters, self.theta)
+                          if p not in TIMING_PARAMETERS}
         return out
 
 
@@ -141,6 +147,10 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
     t_start = time.perf_counter()
     mpc = default_settings(mpc_config)
     horizon = mpc.horizon if horizon is None else horizon
+    if not settings.timing and not mpc.timing.is_zero:
+        raise FitConfigError(f'{mpc_config}: the MPC settings have a timing: section; fit the '
+                             'timing with the weights (fit.timing, fit --timing) or start from '
+                             'settings without one')
     if settings.torque_reference != mpc.torque_reference:
         raise FitConfigError(f'fit.torque_reference {settings.torque_reference!r} differs from '
                              f'the MPC settings\' {mpc.torque_reference!r}')
@@ -152,9 +162,12 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
         raise FitConfigError(f'fast-path model dt {model.dt} s / substeps {model.substeps} '
                              f'differ from the MPC settings ({mpc.dt} s, {mpc.substeps})')
     obj = FastObjective(model, base, horizon, settings.parameters, trials,
-                        settings.skip_periods, settings.torque_reference, settings.ga_objective)
+                        settings.skip_periods, settings.torque_reference, settings.ga_objective,
+                        settings.timing)
     start = np.log10([base.as_dict()[p] for p in settings.parameters])
     bounds = [(s - settings.span_decades, s + settings.span_decades) for s in start]
+    if settings.timing:
+        bounds += [tuple(np.log10(TIMING_BOUNDS[p])) for p in TIMING_PARAMETERS]
     state: Dict[str, Any] = {'stage': 'ga', 'generation': 0}
     if checkpoint is not None and Path(checkpoint).is_file():
         try:
@@ -164,10 +177,10 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
                                  f'({exc.msg})') from None
         if not isinstance(state, dict):
             raise FitConfigError(f'{checkpoint}: checkpoint is not a JSON object')
-        if state.get('parameters') != list(settings.parameters):
+        if state.get('parameters') != list(obj.parameters):
             raise FitConfigError(f'{checkpoint}: checkpoint is for parameters '
-                                 f'{state.get("parameters")}, not {list(settings.parameters)}')
-    state['parameters'] = list(settings.parameters)
+                                 f'{state.get("parameters")}, not {list(obj.parameters)}')
+    state['parameters'] = list(obj.parameters)
     own = executor is None
     if own:
         executor = ProcessPoolExecutor(settings.workers)
@@ -228,11 +241,13 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
         if own:
             executor.shutdown()
     weights = obj.weights(theta)
-    result = FitResult(settings.parameters, list(map(float, theta_ga)), list(map(float, theta)),
+    timing = obj.timing(theta)
+    result = FitResult(obj.parameters, list(map(float, theta_ga)), list(map(float, theta)),
                        weights, float(state['ga_cost']),
                        dict(zip(FRF_OBJECTIVES, map(float, obj.frf_costs(theta_ga)))),
                        dict(zip(FRF_OBJECTIVES, map(float, obj.frf_costs(theta)))),
-                       times=times, evaluations=evals)
+                       times=times, evaluations=evals,
+                       timing=None if timing is None else timing.as_dict())
     result.vaf_linear = linear_vafs(obj, theta, trials)
     result.mpc = {'horizon': horizon, 'dt': mpc.dt, 'substeps': mpc.substeps,
                   'torque_reference': mpc.torque_reference,
@@ -244,7 +259,7 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
         t0 = time.perf_counter()
         runs = nonlinear_runs(weights, trials, settings.controller, settings.workers,
                               torque_reference=settings.torque_reference,
-                              mpc_config=mpc_config)
+                              mpc_config=mpc_config, timing=timing)
         result.vaf_nonlinear = _vafs_of(trials, runs, settings.skip_periods)
         # the fast path checked at the final weights: its responses against the nonlinear
         # loop's on the same inputs (the fit reports how far its fast path can be trusted)

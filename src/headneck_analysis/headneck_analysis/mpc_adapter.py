@@ -16,6 +16,7 @@ import yaml
 from headneck_analysis.linearized import LinearMpcSpec, MpcWeights, WEIGHT_VECTORS
 from headneck_common.user_input import load_yaml, UserInputError
 from headneck_plant.dynamics import Dynamics
+from headneck_plant.neuromuscular import NeuromuscularTiming
 
 WEIGHT_FIELDS = tuple(name for name, _ in WEIGHT_VECTORS)
 """MpcSettings fields the fit writes (:data:`headneck_analysis.linearized.WEIGHT_VECTORS`)."""
@@ -87,9 +88,11 @@ def body_scaled_spec(spec: LinearMpcSpec, dynamics: Dynamics,
 def rti_controller(dynamics: Dynamics, weights: Optional[MpcWeights] = None,
                    mpc_config: Optional[Path] = None,
                    torque_reference: Optional[str] = None,
-                   body_scaling: Optional[str] = None) -> Any:
-    """headneck_mpc RtiController with ``weights`` (and ``torque_reference``, ``body_scaling``
-    if given) over the settings of ``mpc_config``.
+                   body_scaling: Optional[str] = None,
+                   timing: Optional[NeuromuscularTiming] = None) -> Any:
+    """headneck_mpc RtiController (TimedController when the settings file has a ``timing:``
+    section, or ``timing`` if given) with ``weights`` (and ``torque_reference``,
+    ``body_scaling`` if given) over the settings of ``mpc_config``.
 
     The controller predicts with ``dynamics`` (pass the MPC's own body if it differs); the
     weights (the settings' or ``weights``) and torque bounds are those of the settings'
@@ -101,7 +104,7 @@ def rti_controller(dynamics: Dynamics, weights: Optional[MpcWeights] = None,
     busy 2-core machine, head pitch differing by 50 % between identical runs).
     """
     from headneck_mpc.body_scaling import settings_for_body
-    from headneck_mpc.solver import RtiController
+    from headneck_mpc.timed import make_rti
     settings = replace(default_settings(mpc_config), feedback_budget_ms=float('inf'))
     if weights is not None:
         settings = replace(settings, **{k: tuple(v) for k, v in weight_fields(weights).items()})
@@ -109,7 +112,9 @@ def rti_controller(dynamics: Dynamics, weights: Optional[MpcWeights] = None,
         settings = replace(settings, torque_reference=torque_reference)
     if body_scaling is not None:
         settings = replace(settings, body_scaling=body_scaling)
-    return RtiController(settings_for_body(settings, dynamics.body), dynamics)
+    if timing is not None:
+        settings = replace(settings, timing=timing)
+    return make_rti(settings_for_body(settings, dynamics.body), dynamics)
 
 
 def write_weights_yaml(weights: MpcWeights, path: Union[str, Path], comment: str = '',

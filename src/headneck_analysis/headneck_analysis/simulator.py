@@ -34,6 +34,7 @@ from headneck_common.user_input import run_cli
 from headneck_mpc.simulate import run_closed_loop
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
+from headneck_plant.neuromuscular import NeuromuscularTiming
 from perturbation_player.signals import ProfileError
 
 
@@ -86,6 +87,8 @@ class SimulationResult:
         wall_time: s spent in the loop.
         completed: False if the run stopped at a limit (arrays are then NaN from there).
         stopped_at: tick index of the stop, or None.
+        applied: joint torques applied over each tick (n, 6), N m: ``u`` through the plant's
+            motor path with neuromuscular timing, else ``u`` itself.
     """
 
     t: np.ndarray
@@ -96,6 +99,7 @@ class SimulationResult:
     wall_time: float
     completed: bool = True
     stopped_at: Optional[int] = None
+    applied: Optional[np.ndarray] = None
 
     @property
     def real_time_factor(self) -> float:
@@ -124,7 +128,8 @@ def simulate(controller: Controller, dynamics: Dynamics, d: np.ndarray,
 
     The loop is :func:`headneck_mpc.simulate.run_closed_loop` (the one offline loop); this
     adds the body's run-stopping limits, the preview window, the progress bar and the result
-    on the tick grid t_k, k = 0..n-1.
+    on the tick grid t_k, k = 0..n-1. The plant's neuromuscular timing is the controller's
+    (:func:`controller_timing`: one person's muscles and the brain's model of them).
     """
     d = np.asarray(d, dtype=float)
     if d.ndim != 2 or d.shape[1] != 6 or not np.all(np.isfinite(d)):
@@ -146,11 +151,16 @@ def simulate(controller: Controller, dynamics: Dynamics, d: np.ndarray,
         res = run_closed_loop(controller, dynamics, x, d, plant=plant,
                               preview=settings.horizon if settings.preview else 0,
                               stop=outside if settings.stop_on_limits else None,
-                              on_tick=bar.update)
+                              on_tick=bar.update, timing=controller_timing(controller))
     t = np.arange(n) * settings.dt
     sig = {k: v[:n] for k, v in res.signals.items()}
     return SimulationResult(t, res.x[:n], res.u, d, sig, res.wall_time, res.stopped_at is None,
-                            res.stopped_at)
+                            res.stopped_at, res.applied)
+
+
+def controller_timing(controller: Controller) -> Optional[NeuromuscularTiming]:
+    """The neuromuscular timing of a controller's settings (``settings.timing``), or None."""
+    return getattr(getattr(controller, 'settings', None), 'timing', None)
 
 
 # -- controllers and profiles ---------------------------------------------------------------
@@ -158,7 +168,8 @@ def simulate(controller: Controller, dynamics: Dynamics, d: np.ndarray,
 def make_controller(kind: str, dynamics: Dynamics, weights: Optional[MpcWeights] = None,
                     mpc_config: Optional[Path] = None,
                     torque_reference: Optional[str] = None,
-                    body_scaling: Optional[str] = None) -> Any:
+                    body_scaling: Optional[str] = None,
+                    timing: Optional[NeuromuscularTiming] = None) -> Any:
     """Controller ``kind``: 'rti' (headneck_mpc RtiController from ``mpc_config``, default
     mpc.yaml) or 'linear' (the MPC policy expanded to second order about upright,
     :mod:`headneck_analysis.linearized`, dt/horizon/substeps from ``mpc_config`` if given, clipped
@@ -166,8 +177,11 @@ def make_controller(kind: str, dynamics: Dynamics, weights: Optional[MpcWeights]
     'zero') overrides the controller's default (LinearMpcSpec's / the MPC settings'). Both
     scale the weights (and the linear one's +-20 N m) to ``dynamics``' body by the settings'
     ``body_scaling`` (:mod:`headneck_mpc.body_scaling`; the reference body unchanged), which
-    ``body_scaling`` ('similar' or 'none') overrides."""
+    ``body_scaling`` ('similar' or 'none') overrides. ``timing``: the RTI MPC's neuromuscular
+    timing instead of the settings' (the linear controller has none: refused)."""
     if kind == 'linear':
+        if timing is not None and not timing.is_zero:
+            raise ValueError('controller linear: no neuromuscular timing (use rti)')
         if mpc_config is not None:
             from headneck_analysis.mpc_adapter import default_settings, linear_spec
             spec = linear_spec(default_settings(mpc_config), weights)
@@ -180,7 +194,8 @@ def make_controller(kind: str, dynamics: Dynamics, weights: Optional[MpcWeights]
         return LinearMpcController(dynamics, spec, tau_max=tau_max)
     if kind == 'rti':
         from headneck_analysis.mpc_adapter import rti_controller
-        return rti_controller(dynamics, weights, mpc_config, torque_reference, body_scaling)
+        return rti_controller(dynamics, weights, mpc_config, torque_reference, body_scaling,
+                              timing)
     raise ValueError(f'controller must be rti or linear, got {kind!r}')
 
 

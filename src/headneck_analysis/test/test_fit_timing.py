@@ -65,21 +65,43 @@ def test_free_weights_reach_readings_of_other_weights(model):
     assert free.cost < 0.5 * fixed.cost
 
 
-def test_run_writes_weights_with_their_timing_that_the_mpc_refuses(tmp_path):
+def test_run_writes_weights_with_their_timing_that_the_mpc_loads(tmp_path):
     import json
     from headneck_analysis import fit_timing
     from headneck_analysis.published import load_published
-    from headneck_mpc.settings import load_mpc_settings, MpcConfigError
+    from headneck_mpc.settings import load_mpc_settings
     import yaml
     out = tmp_path / 'timed.yaml'
     settings = TimingFitSettings(sensory_delays=(0.01,), activation_starts=(0.015,),
                                  fit_weights=False, max_nfev=3)
-    res, lines = fit_timing.run(load_published('B8EC'), out, settings=settings, quiet=True)
+    res, lines = fit_timing.run(load_published('B8EC'), out, settings=settings, quiet=True,
+                                confirm=False)
     tree = yaml.safe_load(out.read_text(encoding='utf-8'))
     assert tree['timing']['sensory_delay'] == pytest.approx(0.01)
     assert tree['timing']['activation'] == pytest.approx(res.timing.activation, abs=1e-6)
     summary = json.loads(out.with_suffix('.fit.json').read_text(encoding='utf-8'))
     assert summary['timing_s'] == res.timing.as_dict() and len(summary['rows']) == 12
     assert any('(low-power line)' in line for line in lines)
-    with pytest.raises(MpcConfigError, match='timing'):
-        load_mpc_settings(out)
+    timing = load_mpc_settings(out).timing     # the MPC runs with the fitted timing
+    assert timing.sensory_delay == pytest.approx(0.01)
+    assert timing.activation == pytest.approx(res.timing.activation, abs=1e-6)
+
+
+def test_shipped_timed_fit_runs_in_the_nonlinear_loop_as_fitted():
+    # config/mpc_b8ec_timing_fit.yaml (fit --published B8EC --timing) in the offline loop of
+    # the stack (nonlinear RTI MPC with timing, nonlinear plant with its motor path) through
+    # the B8 multisine: its FRF against the linear timed loop the fit used, at all 155 lines.
+    # Measured: |gain ratio - 1| <= 0.023, |phase| <= 1.1 deg (the 0.8 m/s^2 rms multisine
+    # is not small-signal); limits 0.05 and 3 deg (ours).
+    import re
+    from headneck_analysis.published import load_published
+    from headneck_analysis.timing_confirm import confirm
+    from headneck_common.resources import config_path
+    lines = confirm(config_path('mpc_b8ec_timing_fit.yaml', 'headneck_mpc'),
+                    load_published('B8EC'))
+    m = re.search(r'\|gain ratio - 1\| <= ([0-9.]+), \|phase difference\| <= ([0-9.]+) deg',
+                  lines[0])
+    assert m, lines
+    assert float(m.group(1)) < 0.05 and float(m.group(2)) < 3.0, lines[0]
+    rows = [line for line in lines if line.startswith('| pitch |') or line.startswith('| x_rh |')]
+    assert len(rows) == 12

@@ -69,7 +69,7 @@ def import_statements():
 
 def test_the_statement_list_covers_the_lazy_imports():
     statements = import_statements()
-    assert 'from headneck_mpc.solver import RtiController' in statements   # in a function
+    assert 'from headneck_mpc.timed import make_rti' in statements   # in a function
     assert any(s.startswith('from dask.distributed import') for s in statements)
     assert not any('rclpy' in s for s in statements), statements
 

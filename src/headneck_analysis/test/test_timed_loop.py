@@ -111,3 +111,31 @@ def test_only_the_total_delay_shapes_the_response(model):
     c = timed_closed_loop(model, w, 25, NeuromuscularTiming(0.01, 0.0)).frf(FREQS)
     np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-12)
     assert np.max(np.abs(a[:, 2] - c[:, 2]) / np.abs(c[:, 2])) > 1e-2
+
+
+def test_nonlinear_timed_mpc_matches_the_linear_timed_loop():
+    # The nonlinear RTI MPC with timing (headneck_mpc.timed: delayed senses, efference-copy
+    # prediction through the joint model, activation states in the OCP) on the nonlinear
+    # plant with its motor path, against this linear loop, at a small perturbation (bounds
+    # inactive). Measured at 0.02 m/s^2 rms: 1.7 % (angles, X_RH) and 0.7 % (rates) relative
+    # rms; the difference grows with the amplitude (5 % / 1.2 % at 0.1 m/s^2) as the untimed
+    # loop's does (test_linearized), second-order terms and the start (the nonlinear loop
+    # starts its muscles at the first command, this one at the gravity torque). Tolerance 3 %.
+    from headneck_analysis.simulator import simulate
+    from headneck_analysis.synthetic import Multisine
+    from headneck_common.conventions import HEAD_SIGNALS
+    from headneck_mpc.ocp import MpcSettings
+    from headneck_mpc.timed import TimedController
+    timing = NeuromuscularTiming(sensory_delay=0.01, motor_delay=0.005, activation=0.015)
+    settings = MpcSettings(feedback_budget_ms=float('inf'), timing=timing)
+    dyn = Dynamics(load_body(default_body_path()))
+    ctrl = TimedController(settings, dyn, compiled=False)
+    d = Multisine(2.0, periods=1, rms=0.02).samples(0.005)[:800]
+    res = simulate(ctrl, dyn, d)
+    assert res.completed
+    lin = LinearModel(dyn, settings.dt, settings.substeps)
+    y = timed_closed_loop(lin, default_weights(), settings.horizon, timing).simulate(d)
+    for i, k in enumerate(HEAD_SIGNALS):
+        a, b = res.signals[k], y[:, i]
+        rel = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)))
+        assert rel < 0.03, (k, rel)

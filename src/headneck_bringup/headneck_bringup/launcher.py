@@ -46,10 +46,14 @@ import sys
 from typing import List, Optional
 
 from headneck_bringup.plan import check_perturbation, make_plan, port_problem
-from headneck_bringup.stack import load_stack, StackError
+from headneck_bringup.stack import load_stack, Stack, StackError
 from headneck_bringup.summary import EXIT_BAD_INPUT, EXIT_OK
 from headneck_bringup.trial import Trial
 from headneck_bringup.vehicle_source import SOURCES, vehicle_source
+
+MPC = 'mpc'
+PLANT = 'plant'
+"""Stack node keys that ``--mpc-config`` configures (config/stack.yaml)."""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -75,6 +79,10 @@ def parser() -> argparse.ArgumentParser:
                    '(--mount=-10,0,90 with a leading minus)')
     p.add_argument('--seat', help='--source vehicle: X,Y,Z m, the seat point from the IMU, '
                    'vehicle frame (default 0,0,0)')
+    p.add_argument('--mpc-config', type=Path, metavar='YAML',
+                   help="the MPC's settings file (mpc: section, optional timing: section), "
+                   "given to the MPC as config_file and to the plant as timing_file (one "
+                   "source for the neuromuscular timing of both); default: the stack's")
     p.add_argument('--no-record', action='store_true', help='do not start the recorder')
     p.add_argument('--realtime-scheduling', choices=('on', 'off'),
                    help='override stack.realtime_scheduling (SCHED_FIFO priorities, mlockall)')
@@ -115,6 +123,8 @@ def main(argv: Optional[List[str]] = None) -> None:
             else:
                 source, spec = 'synth', args.profile or stack.profile
             length = check_perturbation(source, spec)
+        if args.mpc_config is not None:
+            use_mpc_config(stack, args.mpc_config)
         if args.live_port is not None and not args.live:
             raise StackError('--live-port: only with --live')
         plan = make_plan(stack, args.mode, args.duration, args.profile, args.bag_dir,
@@ -142,6 +152,23 @@ def main(argv: Optional[List[str]] = None) -> None:
             print(f'{key}: {" ".join(cmd)}')
         sys.exit(EXIT_OK)
     sys.exit(Trial(plan, progress=not args.no_progress).run())
+
+
+def use_mpc_config(stack: Stack, path: Path) -> None:
+    """Give the MPC settings file ``path`` to the stack's MPC (``config_file``) and plant
+    (``timing_file``), in place; a file the MPC would refuse raises StackError naming it."""
+    from headneck_common.user_input import UserInputError
+    from headneck_mpc.settings import load_mpc_settings
+    path = path.resolve()
+    try:
+        load_mpc_settings(path)
+    except UserInputError as exc:
+        raise StackError(f'--mpc-config {exc}') from None
+    for key, param in ((MPC, 'config_file'), (PLANT, 'timing_file')):
+        if key not in stack.nodes:
+            raise StackError(f'{stack.path}: --mpc-config needs the node {key!r}, which this '
+                             'stack does not have')
+        stack.nodes[key].parameters[param] = str(path)
 
 
 if __name__ == '__main__':

@@ -43,9 +43,10 @@ def check_perturbation(values, max_linear: float, max_angular: float) -> np.ndar
 
 def prediction_message(stamp_ns: int, dt_ns: int,
                        solution: Optional[Tuple[np.ndarray, np.ndarray]]) -> JointTrajectory:
-    """The predicted horizon (states xs (N + 1, 12), torques us (N, 6)) as a JointTrajectory
-    stamped ``stamp_ns``, frame ``trunk``: positions q (rad), velocities qd (rad/s), effort
-    (N m), time_from_start = k dt; no points without a solution."""
+    """The predicted horizon (states xs (N + 1, 12 or 18 with activation states), torques us
+    (N, 6)) as a JointTrajectory stamped ``stamp_ns``, frame ``trunk``: positions q (rad),
+    velocities qd (rad/s), effort (N m: the commands), time_from_start = k dt; no points
+    without a solution."""
     msg = JointTrajectory()
     msg.header.stamp = ns_to_stamp(stamp_ns)
     msg.header.frame_id = TRUNK_FRAME
@@ -56,7 +57,7 @@ def prediction_message(stamp_ns: int, dt_ns: int,
     for k, xk in enumerate(xs):
         pt = JointTrajectoryPoint()
         pt.positions = [float(v) for v in xk[:N_Q]]
-        pt.velocities = [float(v) for v in xk[N_Q:]]
+        pt.velocities = [float(v) for v in xk[N_Q:2 * N_Q]]
         if k < len(us):
             pt.effort = [float(v) for v in us[k]]
         sec, nsec = divmod(k * dt_ns, NS_PER_S)

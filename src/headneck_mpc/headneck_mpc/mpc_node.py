@@ -1,6 +1,7 @@
 """MPC node: the head-neck NMPC as a ROS 2 node (wiring only).
 
-The math is in :mod:`headneck_mpc.solver` (:class:`~headneck_mpc.solver.RtiController`), the
+The math is in :mod:`headneck_mpc.solver` (:class:`~headneck_mpc.solver.RtiController`; with
+neuromuscular timing :mod:`headneck_mpc.timed`), the
 tick decisions in :mod:`headneck_mpc.answer` and :mod:`headneck_mpc.background`, the
 parameters in :mod:`headneck_mpc.mpc_parameters`; this file wires them to QoS, topics and
 timers. Topics and stamps: docs/interfaces.md; the tick, the policy, stops and stall
@@ -54,7 +55,7 @@ from headneck_mpc.mpc_parameters import (
     check_parameters, check_policy_steps, PARAMETERS, TOPICS)
 from headneck_mpc.ocp import load_mpc_settings, MpcConfigError, prediction_dynamics
 from headneck_mpc.qp_codegen import SolverBuildError
-from headneck_mpc.solver import RtiController
+from headneck_mpc.timed import make_rti
 
 NODE_NAME = 'headneck_mpc'
 EXIT_FAILED = 1
@@ -100,7 +101,7 @@ class MpcNode(Node):
         dynamics = prediction_dynamics(self.settings)
         self.settings = settings_for_body(self.settings, dynamics.body)
         if self.mode == 'rti':
-            self.controller = RtiController(self.settings, dynamics)
+            self.controller = make_rti(self.settings, dynamics)
         else:
             self.controller = ConvergedController(self.settings, dynamics)
         self.preparation = (PreparationThread(self.controller.prepare)

@@ -196,21 +196,50 @@ def gravity_torque(dynamics: Dynamics) -> ca.Function:
     return ca.Function('gravity_torque', [rpy], [tau], ['rpy'], ['tau'])
 
 
-def lsq_functions() -> Tuple[ca.Function, ca.Function]:
+def activation_sensitivities(step_sens: ca.Function) -> ca.Function:
+    """The stage model with first-order muscle activation: ``step_sens(z, v, b, alpha) ->
+    (z_next, A, B, E)`` over z = [q, qd, a] (18; a: the joint torque of the previous tick,
+    N m) and the neural command v (6, N m) that reaches the muscles this tick
+    (headneck_plant.neuromuscular):
+
+        a' = a + alpha (v - a),   [q, qd]' = step(x, a', b),   z_next = [[q, qd]', a']
+
+    with alpha = 1 - exp(-dt / tau_act) (0 < alpha < 1; an input, so one compiled OCP serves
+    every activation time constant), built on the 12-state ``step_sens`` (A, B, E by the chain
+    rule: the torque of the tick is a' = (1 - alpha) a + alpha v).
+    """
+    z = ca.SX.sym('z', NX + NU)
+    v = ca.SX.sym('v', NU)
+    b = ca.SX.sym('b', NB)
+    alpha = ca.SX.sym('alpha')
+    a_next = (1.0 - alpha) * z[NX:] + alpha * v
+    x_next, a_x, b_x, e_x = step_sens(z[:NX], a_next, b)
+    eye = ca.SX.eye(NU)     # sparse: the activation blocks keep their structural zeros,
+    a_z = ca.vertcat(ca.horzcat(a_x, (1.0 - alpha) * b_x),     # which the Riccati recursion
+                     ca.horzcat(ca.SX(NU, NX), (1.0 - alpha) * eye))   # then skips
+    b_z = ca.vertcat(alpha * b_x, alpha * eye)
+    e_z = ca.vertcat(e_x, ca.SX(NU, NB))
+    return ca.Function('step_sens', [z, v, b, alpha],
+                       [ca.vertcat(x_next, a_next), a_z, b_z, e_z],
+                       ['x', 'u', 'b', 'alpha'], ['x_next', 'A', 'B', 'E'])
+
+
+def lsq_functions(nx: int = NX) -> Tuple[ca.Function, ca.Function]:
     """Stage and terminal LSQ residuals with their Jacobians.
 
-    ``stage_lsq(x, u, rpy, u_ref) -> (y (19), Jy (19 x 18))`` with the torque residual
+    ``stage_lsq(x, u, rpy, u_ref) -> (y (19), Jy (19 x (nx + 6)))`` with the torque residual
     u - u_ref (u_ref: the torque reference, N m) and
-    ``terminal_lsq(x, rpy) -> (yN (13), JyN (13 x 12))``; rpy = trunk orientation held over the
-    horizon (for the head-in-space output).
+    ``terminal_lsq(x, rpy) -> (yN (13), JyN (13 x nx))``; rpy = trunk orientation held over the
+    horizon (for the head-in-space output). States beyond the 12 joint states (the activation
+    of :func:`activation_sensitivities`) carry no cost; u is the command.
     """
-    x = ca.SX.sym('x', NX)
+    x = ca.SX.sym('x', nx)
     u = ca.SX.sym('u', NU)
     rpy = ca.SX.sym('rpy', 3)
     u_ref = ca.SX.sym('u_ref', NU)
     pitch = head_pitch_world(x[:N_Q], rpy)
-    y = ca.vertcat(x, u - u_ref, pitch)
-    yn = ca.vertcat(x, pitch)
+    y = ca.vertcat(x[:NX], u - u_ref, pitch)
+    yn = ca.vertcat(x[:NX], pitch)
     stage = ca.Function('stage_lsq', [x, u, rpy, u_ref],
                         [y, ca.jacobian(y, ca.vertcat(x, u))],
                         ['x', 'u', 'rpy', 'u_ref'], ['y', 'Jy'])
@@ -219,14 +248,15 @@ def lsq_functions() -> Tuple[ca.Function, ca.Function]:
     return stage, term
 
 
-def lsq_qp_blocks(stage_lsq: ca.Function, terminal_lsq: ca.Function
+def lsq_qp_blocks(stage_lsq: ca.Function, terminal_lsq: ca.Function, nx: int = NX
                   ) -> Tuple[ca.Function, ca.Function]:
     """Gauss-Newton QP blocks of the LSQ costs, as SX functions (straight-line C, zeros skipped).
 
-    ``stage_qp(x, u, rpy, u_ref, wy) -> (H (18 x 18), g (18))`` with H = Jy' diag(wy) Jy and
-    g = Jy' (wy * y) over [x, u]; ``terminal_qp(x, rpy, wyn) -> (H (12 x 12), g (12))``.
+    ``stage_qp(x, u, rpy, u_ref, wy) -> (H (n x n), g (n))``, n = nx + 6, with
+    H = Jy' diag(wy) Jy and g = Jy' (wy * y) over [x, u];
+    ``terminal_qp(x, rpy, wyn) -> (H (nx x nx), g (nx))``.
     """
-    x = ca.SX.sym('x', NX)
+    x = ca.SX.sym('x', nx)
     u = ca.SX.sym('u', NU)
     rpy = ca.SX.sym('rpy', 3)
     u_ref = ca.SX.sym('u_ref', NU)
@@ -249,28 +279,30 @@ class OcpLayout:
 
     Attributes:
         horizon: N.
-        n_w: number of variables, N (12 + 6) + 12.
-        x_index: (N+1, 12) indices of x_k in w.
+        nx: states per stage (12; 18 with activation states).
+        n_w: number of variables, N (nx + 6) + nx.
+        x_index: (N+1, nx) indices of x_k in w.
         u_index: (N, 6) indices of u_k in w.
     """
 
     horizon: int
+    nx: int = NX
     n_w: int = 0
     x_index: np.ndarray = field(default_factory=lambda: np.zeros((0, NX), int))
     u_index: np.ndarray = field(default_factory=lambda: np.zeros((0, NU), int))
 
     def __post_init__(self) -> None:
-        n = self.horizon
-        self.n_w = n * (NX + NU) + NX
-        self.x_index = np.array([[k * (NX + NU) + i for i in range(NX)] for k in range(n + 1)])
-        self.u_index = np.array([[k * (NX + NU) + NX + i for i in range(NU)] for k in range(n)])
+        n, nx = self.horizon, self.nx
+        self.n_w = n * (nx + NU) + nx
+        self.x_index = np.array([[k * (nx + NU) + i for i in range(nx)] for k in range(n + 1)])
+        self.u_index = np.array([[k * (nx + NU) + nx + i for i in range(NU)] for k in range(n)])
 
     def split(self, w: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """(X (N+1, 12), U (N, 6)) from a variable vector w."""
+        """(X (N+1, nx), U (N, 6)) from a variable vector w."""
         return w[self.x_index], w[self.u_index]
 
     def join(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
-        """Variable vector w from X (N+1, 12) and U (N, 6)."""
+        """Variable vector w from X (N+1, nx) and U (N, 6)."""
         w = np.empty(self.n_w)
         w[self.x_index] = xs
         w[self.u_index] = us

@@ -20,8 +20,8 @@ from headneck_common.conventions import N_PERTURBATION, N_STATE
 from headneck_plant.codegen import compile_functions, DEFAULT_CFLAGS, load_compiled
 from headneck_plant.dynamics import Dynamics
 from headneck_mpc.ocp import (
-    gravity_torque, lsq_functions, lsq_qp_blocks, MpcSettings, NB, NU, NX, NY, NYN, OcpLayout,
-    rk4_sensitivities)
+    activation_sensitivities, gravity_torque, lsq_functions, lsq_qp_blocks, MpcSettings, NB, NU,
+    NX, NY, NYN, OcpLayout, rk4_sensitivities)
 from headneck_mpc.riccati import backward_pass, forward_pass, NZ_C
 
 HPIPM_MODE = 'speed_abs'
@@ -66,20 +66,35 @@ class Problem:
     non-finite when an input or the solution is.
     ``feedback(H, g, A, gaps, E, db, lbw, ubw) -> (dw, lam_x, lam_a, cost)``: the QP solved by
     HPIPM, gaps corrected by E_k db_k, bounds lbw <= dw <= ubw.
+
+    With a muscle activation time constant in ``settings.timing`` the stage state is
+    z = [q, qd, a] (``nx`` = 18, :func:`headneck_mpc.ocp.activation_sensitivities`), the
+    control the neural command, the preparation has a last input ``alpha`` (the activation
+    factor per tick, 1 - exp(-dt / tau_act)) and the rollout's x has 30 entries: the plant state
+    (24), then the activation a (6, N m); sizes above are for ``nx`` = 12.
     """
 
     def __init__(self, settings: MpcSettings, dynamics: Dynamics) -> None:
         self.settings = settings
         self.dynamics = dynamics
         n = settings.horizon
-        nxu = NX + NU
-        self.layout = OcpLayout(n)
+        self.n_act = NU if settings.timing.activation > 0.0 else 0
+        """Activation states per stage (6 with a muscle activation time constant, else 0)."""
+        self.nx = nx = NX + self.n_act
+        nxu = nx + NU
+        self.layout = OcpLayout(n, nx)
         # Expanded to SX: the chain products through the RK4 stages become straight-line code
         # that skips the structural zeros (perf: 40 % of the MX version's preparation was
         # CasADi's generic sparse mtimes).
         self.step_sens = rk4_sensitivities(dynamics, settings.dt, settings.substeps).expand()
-        self.stage_lsq, self.terminal_lsq = lsq_functions()
-        self.stage_qp, self.terminal_qp = lsq_qp_blocks(self.stage_lsq, self.terminal_lsq)
+        self.sparsities = (None, None)
+        """Structural sparsity of the stage A and B the Riccati recursion exploits (the
+        activation blocks; None: dense, the model without activation)."""
+        if self.n_act:
+            self.step_sens = activation_sensitivities(self.step_sens)
+            self.sparsities = (self.step_sens.sparsity_out(1), self.step_sens.sparsity_out(2))
+        self.stage_lsq, self.terminal_lsq = lsq_functions(nx)
+        self.stage_qp, self.terminal_qp = lsq_qp_blocks(self.stage_lsq, self.terminal_lsq, nx)
         self.gravity_torque = gravity_torque(dynamics)
         self.base_input_map = dynamics.base_input.map(n)
         parallel = 'openmp' if settings.prepare_openmp else 'serial'
@@ -90,10 +105,11 @@ class Problem:
         wy = ca.MX.sym('wy', NY)
         wyn = ca.MX.sym('wyn', NYN)
         tref = ca.MX.sym('tref')
+        alpha_in = [ca.MX.sym('alpha')] if self.n_act else []
         u_ref = tref * self.gravity_torque(rpy)
         stages = ca.reshape(w[:n * nxu], nxu, n)
-        xs, us, x_last = stages[:NX, :], stages[NX:, :], w[n * nxu:]
-        xnext, a_all, b_all, e_all = self.step_sens.map(n, parallel)(xs, us, bbar)
+        xs, us, x_last = stages[:nx, :], stages[nx:, :], w[n * nxu:]
+        xnext, a_all, b_all, e_all = self.step_sens.map(n, parallel)(xs, us, bbar, *alpha_in)
         gaps_m = xnext - ca.horzcat(xs[:, 1:], x_last)
         gaps = ca.vec(gaps_m)
         stage_qp = self.stage_qp.map(n, 'serial')
@@ -102,29 +118,31 @@ class Problem:
         h_blocks = [h_all[:, k * nxu:(k + 1) * nxu] for k in range(n)] + [h_n]
         hess = ca.diagcat(*h_blocks)
         grad = ca.vertcat(ca.vec(g_all), g_n)
-        minus_i = ca.MX(-ca.DM.eye(NX))
+        minus_i = ca.MX(-ca.DM.eye(nx))
         a_rows = []
         for k in range(n):
-            row = [ca.MX(NX, k * nxu), a_all[:, k * NX:(k + 1) * NX],
+            row = [ca.MX(nx, k * nxu), a_all[:, k * nx:(k + 1) * nx],
                    b_all[:, k * NU:(k + 1) * NU], minus_i,
-                   ca.MX(NX, self.layout.n_w - (k + 1) * nxu - NX)]
+                   ca.MX(nx, self.layout.n_w - (k + 1) * nxu - nx)]
             a_rows.append(ca.horzcat(*row))
         amat = ca.vertcat(*a_rows)
         self.h_sparsity = hess.sparsity()
         self.a_sparsity = amat.sparsity()
         cs = [ca.horzcat(gaps_m[:, k], e_all[:, k * NB:(k + 1) * NB]) for k in range(n)]
-        k_mat, kff = backward_pass(a_all, b_all, cs, h_all, g_all, h_n, g_n, n)
+        k_mat, kff = backward_pass(a_all, b_all, cs, h_all, g_all, h_n, g_n, n, nx,
+                                   self.sparsities)
         self.prepare = ca.Function(
-            'mpc_prepare', [w, bbar, rpy, wy, wyn, tref],
-            [hess, grad, amat, gaps, e_all, k_mat, kff],
-            ['w', 'bbar', 'rpy', 'wy', 'wyn', 'tref'], ['H', 'g', 'A', 'gaps', 'E', 'K', 'k'])
+            'mpc_prepare', [w, bbar, rpy, wy, wyn, tref, *alpha_in],
+            [hess, grad, amat, gaps, ca.densify(e_all) if self.n_act else e_all, k_mat, kff],
+            ['w', 'bbar', 'rpy', 'wy', 'wyn', 'tref', *(['alpha'] if self.n_act else [])],
+            ['H', 'g', 'A', 'gaps', 'E', 'K', 'k'])
         self.rollout = self._rollout_function()
 
         h_in = ca.MX.sym('H', self.h_sparsity)
         a_in = ca.MX.sym('A', self.a_sparsity)
         g_in = ca.MX.sym('g', self.layout.n_w)
-        gaps_in = ca.MX.sym('gaps', NX * n)
-        e_in = ca.MX.sym('E', NX, NB * n)
+        gaps_in = ca.MX.sym('gaps', nx * n)
+        e_in = ca.MX.sym('E', nx, NB * n)
         db = ca.MX.sym('db', NB, n)
         lbw = ca.MX.sym('lbw', self.layout.n_w)
         ubw = ca.MX.sym('ubw', self.layout.n_w)
@@ -140,27 +158,29 @@ class Problem:
             ['H', 'g', 'A', 'gaps', 'E', 'db', 'lbw', 'ubw'], ['dw', 'lam_x', 'lam_a', 'cost'])
 
     def _rollout_function(self) -> ca.Function:
-        n, nxu = self.settings.horizon, NX + NU
+        n, nx = self.settings.horizon, self.nx
+        nxu = nx + NU
         a_in = ca.MX.sym('A', self.a_sparsity)
-        gaps_in = ca.MX.sym('gaps', NX * n)
-        e_in = ca.MX.sym('E', NX, NB * n)
-        k_in = ca.MX.sym('K', NU, NX * n)
+        gaps_in = ca.MX.sym('gaps', nx * n)
+        e_in = ca.MX.sym('E', nx, NB * n)
+        k_in = ca.MX.sym('K', NU, nx * n)
         kff_in = ca.MX.sym('k', NU, NZ_C * n)
-        x = ca.MX.sym('x', N_STATE)
+        x = ca.MX.sym('x', N_STATE + self.n_act)
         d = ca.MX.sym('d', N_PERTURBATION)
         w = ca.MX.sym('w', self.layout.n_w)
         b_prep = ca.MX.sym('b_prep', NB)
         lbw = ca.MX.sym('lbw', self.layout.n_w)
         ubw = ca.MX.sym('ubw', self.layout.n_w)
-        b = self.dynamics.base_input(x, d)
+        b = self.dynamics.base_input(x[:N_STATE], d)
         zc = ca.vertcat(1.0, b - b_prep)
-        dx0 = x[:NX] - w[:NX]
-        a_blocks = [a_in[k * NX:(k + 1) * NX, k * nxu:k * nxu + NX] for k in range(n)]
-        b_blocks = [a_in[k * NX:(k + 1) * NX, k * nxu + NX:(k + 1) * nxu] for k in range(n)]
-        cs = [ca.horzcat(gaps_in[k * NX:(k + 1) * NX], e_in[:, k * NB:(k + 1) * NB])
+        z0 = ca.vertcat(x[:NX], x[N_STATE:]) if self.n_act else x[:NX]
+        dx0 = z0 - w[:nx]
+        a_blocks = [a_in[k * nx:(k + 1) * nx, k * nxu:k * nxu + nx] for k in range(n)]
+        b_blocks = [a_in[k * nx:(k + 1) * nx, k * nxu + nx:(k + 1) * nxu] for k in range(n)]
+        cs = [ca.horzcat(gaps_in[k * nx:(k + 1) * nx], e_in[:, k * NB:(k + 1) * NB])
               for k in range(n)]
         dw = forward_pass(ca.horzcat(*a_blocks), ca.horzcat(*b_blocks), cs, k_in, kff_in, zc,
-                          dx0, n)
+                          dx0, n, nx, self.sparsities)
         w_new = w + dw
         violation = ca.mmax(ca.vertcat(lbw - w_new, w_new - ubw))
         # fmax ignores NaN (and CasADi folds 0 * y): the sum is non-finite when an input or
@@ -178,7 +198,7 @@ class Problem:
         n = s.horizon
         tol = s.qp_tol
         return {
-            'N': n, 'nx': [NX] * (n + 1), 'nu': [NU] * n + [0], 'ng': [0] * (n + 1),
+            'N': n, 'nx': [self.nx] * (n + 1), 'nu': [NU] * n + [0], 'ng': [0] * (n + 1),
             'error_on_fail': True,
             'hpipm': {'mode': HPIPM_MODE, 'iter_max': s.qp_iter_max, 'mu0': s.qp_mu0,
                       'res_g_max': tol,

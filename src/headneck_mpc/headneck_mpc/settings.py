@@ -17,6 +17,8 @@ import numpy as np
 
 from headneck_common.conventions import JOINT_NAMES, N_Q, TICK_DT
 from headneck_common.user_input import load_yaml, UserInputError
+from headneck_plant.neuromuscular import (
+    NeuromuscularTiming, timing_from_dict, TimingConfigError)
 
 WEIGHT_FIELDS = ('w_q', 'w_qd', 'w_tau', 'w_head_pitch_world', 'wn_q', 'wn_qd',
                  'wn_head_pitch_world')
@@ -110,6 +112,10 @@ class MpcSettings:
             given). The reference body itself always runs the settings unchanged.
         reference_body: the body file the weights and torque bounds are set for (found like
             ``body_file``; default: the body the default weights were fitted to).
+        timing: the neuromuscular timing the controller models (s; the file's top-level
+            ``timing:`` section, :mod:`headneck_plant.neuromuscular`): zero (default) is the
+            model without delays or activation; otherwise :mod:`headneck_mpc.timed` (sensed
+            state delayed, efference-copy prediction, activation states in the OCP).
     """
 
     body_file: str = 'body_50th_male.yaml'
@@ -144,6 +150,7 @@ class MpcSettings:
     qp_backend: str = 'riccati'
     body_scaling: str = 'similar'
     reference_body: str = 'body_50th_male.yaml'
+    timing: NeuromuscularTiming = NeuromuscularTiming()
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -300,6 +307,9 @@ def settings_from_dict(tree: Mapping[str, Any], where: str = 'mpc') -> MpcSettin
         if key not in known:
             raise MpcConfigError(f'{where}.{key}: unknown field (known: {sorted(known)})')
         path = f'{where}.{key}'
+        if key == 'timing':
+            raise MpcConfigError(f'{path}: the timing is a top-level section of the file '
+                                 '(timing: beside mpc:)')
         if key in ('body_file', 'reference_body'):
             if not isinstance(value, str) or not value:
                 raise MpcConfigError(f'{path}: expected a file name, got {value!r}')
@@ -345,10 +355,17 @@ def load_mpc_settings(path: Union[str, Path]) -> MpcSettings:
     tree = load_yaml(path, MpcConfigError)
     if not isinstance(tree, Mapping) or 'mpc' not in tree:
         raise MpcConfigError(f'{path}: missing top-level section "mpc"')
-    if 'timing' in tree:
-        # weights fitted with neuromuscular timing (fit --published --timing) describe another
-        # closed loop: the MPC does not model the timing, so they are refused, not run without
-        raise MpcConfigError(f'{path}: timing: weights fitted with neuromuscular timing are '
-                             'for the linearized analysis (fit, report); the MPC does not '
-                             'model sensory/motor delays or activation')
-    return settings_from_dict(tree['mpc'], where=f'{path}: mpc')
+    settings = settings_from_dict(tree['mpc'], where=f'{path}: mpc')
+    timing = load_timing_section(tree, path)
+    return settings if timing.is_zero else replace(settings, timing=timing)
+
+
+def load_timing_section(tree: Mapping[str, Any], path: Union[str, Path]) -> NeuromuscularTiming:
+    """The top-level ``timing:`` section of a settings file (zero timing without one); a bad
+    section raises a :class:`~headneck_common.user_input.UserInputError` naming the file."""
+    if not isinstance(tree, Mapping) or 'timing' not in tree:
+        return NeuromuscularTiming()
+    try:
+        return timing_from_dict(tree['timing'], where=f'{path}: timing')
+    except TimingConfigError as exc:
+        raise MpcConfigError(str(exc)) from None

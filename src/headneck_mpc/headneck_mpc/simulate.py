@@ -2,7 +2,9 @@
 
 Same tick order as the stack (docs/interfaces.md): at tick k the controller answers x_k with
 u_k (perturbation d_k known), then ``prepare()`` runs (outside the feedback latency), then the
-plant integrates x_k -> x_{k+1} with u_k and d_k held. The one offline closed loop of the
+plant integrates x_k -> x_{k+1} with u_k and d_k held (with a plant ``timing``: with the
+torque its motor path makes of u_k, :class:`headneck_plant.neuromuscular.MotorPath`, as the
+plant node does). The one offline closed loop of the
 workspace: the MPC tests, the benchmarks and headneck_analysis.simulator (``simulate``, the
 report's offline reference, the fit's confirmation, the sweeps) all run it.
 """
@@ -16,6 +18,7 @@ import numpy as np
 from headneck_common.conventions import HEAD_SIGNALS, N_Q, N_STATE
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
+from headneck_plant.neuromuscular import MotorPath, NeuromuscularTiming
 
 
 class Controller(Protocol):
@@ -37,6 +40,8 @@ class ClosedLoopResult:
         d: perturbations d_0..d_{K-1} (K, 6).
         signals: the head validation signals of x_0..x_K (``Dynamics.validation_signals``:
             x_rh m, v_rh m/s, pitch rad, pitch_rate rad/s), (K+1,) each; NaN from the stop.
+        applied: the joint torques applied over each tick (K, 6), N m: ``u`` without a
+            plant timing, else the motor path's output; NaN from the stop.
         wall_time: s spent in the tick loop (without the head signals).
         stopped_at: the tick k whose state x_k met ``stop`` (not stored), None if none did.
     """
@@ -47,6 +52,7 @@ class ClosedLoopResult:
     signals: Dict[str, np.ndarray]
     wall_time: float
     stopped_at: Optional[int] = None
+    applied: Optional[np.ndarray] = None
 
     @property
     def head_pitch(self) -> np.ndarray:
@@ -63,7 +69,8 @@ def run_closed_loop(controller: Controller, plant_dynamics: Dynamics, x0: np.nda
                     d: np.ndarray, integrator: IntegratorSettings = IntegratorSettings(),
                     plant: Optional[PlantIntegrator] = None, preview: int = 0,
                     stop: Optional[Callable[[np.ndarray], bool]] = None,
-                    on_tick: Optional[Callable[[], None]] = None) -> ClosedLoopResult:
+                    on_tick: Optional[Callable[[], None]] = None,
+                    timing: Optional[NeuromuscularTiming] = None) -> ClosedLoopResult:
     """Run K = len(d) ticks from x0 (24) under perturbations d (K, 6): THE offline closed loop
     (headneck_analysis.simulator wraps it with limits, progress and the CLI).
 
@@ -73,6 +80,8 @@ def run_closed_loop(controller: Controller, plant_dynamics: Dynamics, x0: np.nda
             holds d_k over its horizon, as the nodes do).
         stop: called with x_k before tick k; True ends the run there (``stopped_at`` = k).
         on_tick: called after every tick (progress).
+        timing: the plant's neuromuscular timing (its motor path between u_k and the joint
+            torque); None or zero: u_k is the torque.
     """
     d = np.asarray(d, dtype=float)
     x = np.asarray(x0, dtype=float).copy()
@@ -82,6 +91,8 @@ def run_closed_loop(controller: Controller, plant_dynamics: Dynamics, x0: np.nda
     n = len(d)
     xs = np.full((n + 1, N_STATE), np.nan)
     us = np.full((n, N_Q), np.nan)
+    applied = us if timing is None or timing.is_zero else np.full((n, N_Q), np.nan)
+    motor = None if applied is us else MotorPath(timing, None, plant.settings.dt)
     dpad = np.vstack([d, np.repeat(d[-1:], preview, axis=0)]) if preview > 0 else None
     stopped: Optional[int] = None
     start = time.perf_counter()
@@ -93,7 +104,9 @@ def run_closed_loop(controller: Controller, plant_dynamics: Dynamics, x0: np.nda
         window = dpad[k:k + preview] if dpad is not None else None
         us[k] = np.asarray(controller.make_step(x, d[k], window), dtype=float).ravel()
         controller.prepare()
-        x = plant.step(x, us[k], d[k])
+        if motor is not None:
+            applied[k] = motor.step(us[k])
+        x = plant.step(x, applied[k], d[k])
         if on_tick is not None:
             on_tick()
     else:
@@ -104,4 +117,4 @@ def run_closed_loop(controller: Controller, plant_dynamics: Dynamics, x0: np.nda
     if good > 0:
         for k, v in plant_dynamics.validation_signals(xs[:good]).items():
             signals[k][:good] = v
-    return ClosedLoopResult(xs, us, d, signals, wall, stopped)
+    return ClosedLoopResult(xs, us, d, signals, wall, stopped, applied)

@@ -74,6 +74,10 @@ class RtiController:
         self.dynamics = dynamics
         self.problem = Problem(settings, dynamics)
         self.layout = self.problem.layout
+        self.nx = self.problem.nx
+        """OCP states per stage: 12, or 18 with activation states (then x of make_step has
+        30 entries: the plant state, then the activation, N m)."""
+        self._n_in = N_STATE + self.problem.n_act
         self._qp_iter: Optional[ctypes.c_int] = None
         if compiled:
             self._prepare_fn, self._rollout_fn, self._feedback_fn, lib_f = build_compiled(
@@ -90,13 +94,15 @@ class RtiController:
         self._prep = Buffered(self._prepare_fn, {0: self._w, 1: self._b})
         self._rpy, self._wy, self._wyn, self._tref = self._prep.args[2:6]
         self._tref[:] = settings.torque_reference_gain()
+        if self.problem.n_act:       # the activation factor per tick, an input of the C code
+            self._prep.args[6][:] = settings.timing.alphas(settings.dt)[0]
         self._db = np.zeros((n, NB))
         self._lbw_buf = np.zeros(n_w)
         self._ubw_buf = np.zeros(n_w)
         shared = {i: self._prep.res[i] for i in range(5)}     # H, g, A, gaps, E
         shared.update({5: self._db, 6: self._lbw_buf, 7: self._ubw_buf})
         # Riccati outputs (column-major nonzeros of dense matrices): K (6 x 12N), k (6 x 10N)
-        self._gains = self._prep.res[5].reshape(n * NX, NU).T
+        self._gains = self._prep.res[5].reshape(n * self.nx, NU).T
         res = self._prep.res
         self._roll = Buffered(self._rollout_fn, {0: res[2], 1: res[3], 2: res[4], 3: res[5],
                                                  4: res[6], 7: self._w})
@@ -105,7 +111,7 @@ class RtiController:
         self._w_new, self._violation, self._finite_check, self._b_roll = self._roll.res
         self._roll_relaxed: Optional[bool] = None     # which bounds _roll_lbw/_ubw hold
         self._use_riccati = settings.qp_backend == 'riccati'
-        self._plan_gains = np.zeros((NU, n * NX))
+        self._plan_gains = np.zeros((NU, n * self.nx))
         self._ffs = self._prep.res[6].reshape(n * NZ_C, NU).T       # k (6 x 10N)
         self._plan_ffs = np.zeros((NU, n * NZ_C))
         self._plan_b = np.zeros(NB)
@@ -128,8 +134,9 @@ class RtiController:
         ulo, uhi = s.torque_bounds()
         self._lbw = np.full(lay.n_w, -np.inf)
         self._ubw = np.full(lay.n_w, np.inf)
-        self._lbw[lay.x_index[1:]] = np.tile(xlo, (n, 1))
-        self._ubw[lay.x_index[1:]] = np.tile(xhi, (n, 1))
+        # joint states only: activation states stay within the torque bounds by construction
+        self._lbw[lay.x_index[1:, :NX]] = np.tile(xlo, (n, 1))
+        self._ubw[lay.x_index[1:, :NX]] = np.tile(xhi, (n, 1))
         self._lbw[lay.u_index] = np.tile(ulo, (n, 1))
         self._ubw[lay.u_index] = np.tile(uhi, (n, 1))
         self._lbw_relaxed = self._lbw.copy()
@@ -203,26 +210,27 @@ class RtiController:
                              f'{dp.shape}')
         if not np.all(np.isfinite(dp)):
             raise ValueError('d_preview: non-finite value')
-        return np.asarray(self.problem.base_input_map(np.tile(x, (n, 1)).T, dp.T)).T
+        return np.asarray(self.problem.base_input_map(np.tile(x[:N_STATE], (n, 1)).T,
+                                                      dp.T)).T
 
     def _base_row(self, x: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Base input b (9) of state x and perturbation d; a view of a reused buffer."""
-        self._base.args[0][:] = x
+        self._base.args[0][:] = x[:N_STATE]
         self._base.args[1][:] = d
         self._base()
         return self._base.res[0]
 
     def _check_inputs(self, x: np.ndarray, d: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         if (type(x) is np.ndarray and type(d) is np.ndarray and x.dtype == np.float64
-                and d.dtype == np.float64 and x.shape == (N_STATE,)
+                and d.dtype == np.float64 and x.shape == (self._n_in,)
                 and d.shape == (N_PERTURBATION,)):
             # fast path (the tick's own arrays): one reduction; inf - inf and NaN give NaN
             if math.isfinite(float(np.add.reduce(x)) + float(np.add.reduce(d))):
                 return x, d
         x = np.asarray(x, dtype=float).ravel()
         d = np.asarray(d, dtype=float).ravel()
-        if x.shape != (N_STATE,):
-            raise ValueError(f'x: expected {N_STATE} values, got {x.size}')
+        if x.shape != (self._n_in,):
+            raise ValueError(f'x: expected {self._n_in} values, got {x.size}')
         if d.shape != (N_PERTURBATION,):
             raise ValueError(f'd: expected {N_PERTURBATION} values, got {d.size}')
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(d))):
@@ -261,7 +269,7 @@ class RtiController:
 
     def _shift(self) -> None:
         """Shift w and b by one stage; the last control and state are repeated."""
-        nxu = NX + NU
+        nxu = self.nx + NU
         w = self._w
         w[:-nxu] = w[nxu:].copy()     # x_N and u_{N-1} stay as they were (repeated)
         self._b[:-1] = self._b[1:].copy()
@@ -278,7 +286,7 @@ class RtiController:
         riccati = self._use_riccati and d_preview is None and not self._faults
         tried = False
         if riccati and self._prepared and self._b_uniform and type(x) is np.ndarray and \
-                type(d) is np.ndarray and x.shape == (N_STATE,) and \
+                type(d) is np.ndarray and x.shape == (self._n_in,) and \
                 d.shape == (N_PERTURBATION,) and x.dtype == np.float64 and \
                 d.dtype == np.float64:
             # The tick's own arrays: no conversion; finiteness of x and d is checked by the
@@ -289,7 +297,7 @@ class RtiController:
             if tau is not None:
                 return self._finish(x, t0, tau, 'ok', None, plan, age)
         x, d = self._check_inputs(x, d)
-        xj = x[:NX]
+        xj = np.concatenate((x[:NX], x[N_STATE:])) if self.problem.n_act else x[:NX]
         # (9,) row held over the horizon, or (N, 9) rows of a preview; both broadcast into _b
         b = self._base_row(x, d) if d_preview is None else self.base_inputs(x, d, d_preview)
         self._b_uniform_next = d_preview is None
@@ -399,7 +407,7 @@ class RtiController:
         np.copyto(self._plan_gains, self._gains)
         np.copyto(self._plan_ffs, self._ffs)
         self._plan_b[:] = self._b[0]
-        u0 = w[NX:NX + NU]
+        u0 = w[self.nx:self.nx + NU]
         return (np.clip(u0, self._tau_lo, self._tau_hi) if clip else u0.copy()), 'ok'
 
     def _fallback(self, status: str, plan: Optional[np.ndarray], age: int) -> np.ndarray:
@@ -436,7 +444,7 @@ class RtiController:
             return None
         xs, us = self.layout.split(self._plan)
         n = self.settings.horizon
-        gains = self._plan_gains.reshape(NU, n, NX).transpose(1, 0, 2).copy()
+        gains = self._plan_gains.reshape(NU, n, self.nx).transpose(1, 0, 2).copy()
         kb = self._plan_ffs.reshape(NU, n, NZ_C)[:, :, 1:].transpose(1, 0, 2).copy()
         return Policy(u=us, x=xs, K=gains, age=self._plan_age, Kb=kb,
                       b_plan=self._plan_b.copy())

@@ -14,6 +14,7 @@ import numpy as np
 
 from headneck_common.conventions import JOINT_NAMES, NS_PER_S
 from headneck_plant.integrator import IntegratorSettings
+from headneck_plant.neuromuscular import NeuromuscularTiming
 from headneck_plant.policy import POLICY_LAWS, RECEDING
 
 
@@ -100,6 +101,10 @@ class PlantSettings:
             once (real time: the step x_k -> x_{k+1} would use d_{k+1}); 0 = strict in
             lockstep, latest-held in real time. The node's default 10 = the data QoS depth,
             our choice; the real-time player sends d_k ``lead_ticks`` early.
+        timing: the motor side of the neuromuscular timing (motor delay, activation,
+            deactivation; :class:`headneck_plant.neuromuscular.MotorPath`): the command of
+            tick k reaches the muscles n_m ticks later and the joint torque follows it through
+            the activation; zero (default): the command is the torque of its tick.
     """
 
     integrator: IntegratorSettings = IntegratorSettings()
@@ -115,6 +120,7 @@ class PlantSettings:
     command_max_age: float = 0.010
     imu: bool = False
     policy_law: str = RECEDING
+    timing: NeuromuscularTiming = NeuromuscularTiming()
 
     def __post_init__(self) -> None:
         if self.policy_law not in POLICY_LAWS:

@@ -26,12 +26,13 @@ Delays are whole ticks (5 ms at 200 Hz): :meth:`NeuromuscularTiming.ticks` round
 from collections import deque
 from dataclasses import dataclass, fields
 import math
-from typing import Any, Deque, Mapping, Tuple
+from pathlib import Path
+from typing import Any, Deque, Mapping, Optional, Tuple, Union
 
 import numpy as np
 
 from headneck_common.conventions import N_Q, TICK_DT
-from headneck_common.user_input import UserInputError
+from headneck_common.user_input import load_yaml, UserInputError
 
 MAX_DELAY = 0.1
 """s, the largest sensory or motor delay accepted (ours: 4x the slowest neck reflex
@@ -118,6 +119,16 @@ def timing_from_dict(tree: Mapping[str, Any], where: str = 'timing',
     return timing
 
 
+def load_timing_file(path: Union[str, Path]) -> NeuromuscularTiming:
+    """The top-level ``timing:`` section of a YAML file (an MPC settings file written by
+    ``fit --published NAME --timing``, or a file of its own); zero timing without one. An
+    unreadable file or a bad section raises :class:`TimingConfigError` naming the file."""
+    tree = load_yaml(Path(path), TimingConfigError)
+    if not isinstance(tree, Mapping) or 'timing' not in tree:
+        return NeuromuscularTiming()
+    return timing_from_dict(tree['timing'], where=f'{path}: timing')
+
+
 def _names() -> Tuple[str, ...]:
     return tuple(f.name for f in fields(NeuromuscularTiming))
 
@@ -127,25 +138,32 @@ class MotorPath:
 
     ``step(c_k)`` takes the command of tick k (N m, 6) and returns a_k, the torque applied over
     tick k (module docstring). The delay line starts filled with ``initial`` (the start
-    torque), the activation at ``initial``.
+    torque), the activation at ``initial``; ``initial`` None: at the first command (a person
+    already holding the torque the controller first asks for; what
+    :class:`headneck_mpc.timed.TimedController` assumes of its own past).
     """
 
-    def __init__(self, timing: NeuromuscularTiming, initial: np.ndarray,
+    def __init__(self, timing: NeuromuscularTiming, initial: Optional[np.ndarray] = None,
                  dt: float = TICK_DT) -> None:
         self.timing = timing
         _, self.n_m = timing.ticks(dt)
         self.alpha_act, self.alpha_deact = timing.alphas(dt)
         self.reset(initial)
 
-    def reset(self, initial: np.ndarray) -> None:
-        """Delay line and activation at ``initial`` (N m, 6)."""
-        initial = np.asarray(initial, dtype=float).reshape(N_Q).copy()
-        self.activation = initial.copy()
-        self._line: Deque[np.ndarray] = deque([initial.copy() for _ in range(self.n_m)])
+    def reset(self, initial: Optional[np.ndarray] = None) -> None:
+        """Delay line and activation at ``initial`` (N m, 6; None: at the first command)."""
+        self.activation: Optional[np.ndarray] = None
+        self._line: Deque[np.ndarray] = deque()
+        if initial is not None:
+            initial = np.asarray(initial, dtype=float).reshape(N_Q).copy()
+            self.activation = initial.copy()
+            self._line.extend(initial.copy() for _ in range(self.n_m))
 
     def step(self, command: np.ndarray) -> np.ndarray:
         """a_k for the command c_k (both N m, 6)."""
         c = np.asarray(command, dtype=float).reshape(N_Q)
+        if self.activation is None:
+            self.reset(c)
         if self.n_m:
             self._line.append(c.copy())
             c = self._line.popleft()
@@ -159,5 +177,6 @@ class MotorPath:
 
     @property
     def pending(self) -> np.ndarray:
-        """(n_m, 6) the commands issued but not yet at the muscles, oldest first (N m)."""
-        return np.array(list(self._line)).reshape(self.n_m, N_Q)
+        """(n_m, 6) the commands issued but not yet at the muscles, oldest first (N m; empty
+        before the first command)."""
+        return np.array(list(self._line)).reshape(len(self._line), N_Q)

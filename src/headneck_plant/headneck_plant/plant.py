@@ -43,14 +43,10 @@ first command arrives the loop holds x_0 and is re-based (:meth:`PlantLoop.rebas
 current wall-clock tick each period; the first valid command answering one of those x_0 copies
 starts the clock (:meth:`PlantLoop.start`).
 
-Longer than 400 lines because it is one thing: the loop's state, its input rules and its step
-share the held inputs and counters; the statistics (:mod:`headneck_plant.stats`), the start
-gate and tick schedule (:mod:`headneck_plant.schedule`) and the marker geometry
-(:mod:`headneck_plant.markers`) live apart.
-
 Longer than ~400 lines because it is one class, :class:`PlantLoop`, the plant's tick with its
 input validation and hold; its settings, input kinds and errors are in
-:mod:`headneck_plant.loop_settings`, the policy law in :mod:`headneck_plant.policy`.
+:mod:`headneck_plant.loop_settings`, the policy law in :mod:`headneck_plant.policy`, the motor
+delay and activation (settings' ``timing``) in :mod:`headneck_plant.neuromuscular`.
 """
 
 from dataclasses import dataclass, replace
@@ -68,6 +64,7 @@ from headneck_plant.imu import IMU_OUTPUTS, VirtualImu
 from headneck_plant.integrator import rk4
 from headneck_plant.markers import marker_shapes, MarkerShape
 from headneck_plant.model import BodyModel
+from headneck_plant.neuromuscular import MotorPath
 from headneck_plant.policy import FRESH, HELD, POLICY, Policy, PolicyFollower
 from headneck_plant.loop_settings import (
     COMMAND, INPUT_KINDS, PERTURBATION, PlantLimitError, PlantSettings, POLICY_INPUT,
@@ -170,6 +167,11 @@ class PlantLoop:
         self._d_ahead: Dict[int, np.ndarray] = {}  # lockstep: stamp -> d, stamps > t_k
         self._tau_applied = np.zeros(N_Q)
         self._d_applied = np.zeros(N_PERTURBATION)
+        self.motor: Optional[MotorPath] = (
+            None if settings.timing.is_zero
+            else MotorPath(settings.timing, None, settings.integrator.dt))
+        """The motor delay line and activation (None without timing): the command c_k chosen
+        for tick k becomes the applied torque a_k (``applied_torque``)."""
         self.rejections: Dict[str, Dict[str, int]] = {
             kind: {r: 0 for r in REJECT_REASONS} for kind in INPUT_KINDS}
         """Rejected inputs by kind and reason."""
@@ -400,6 +402,8 @@ class PlantLoop:
             d_missed = self._d_held is None or self._d_held[0] < tick - max_age
         else:
             d_missed = False
+        if self.motor is not None:
+            tau = self.motor.step(tau)
         x_next = self._step(self._x, tau, d)[0].copy()
         try:
             self._check(x_next, self._k)

@@ -37,6 +37,7 @@ from headneck_common.startup import StartupStatus
 from headneck_common.wire import joint_state_bytes, odometry_bytes, read_accel, read_command
 from headneck_plant.codegen import CodegenError
 from headneck_plant.model import BodyConfigError, load_body
+from headneck_plant.neuromuscular import TimingConfigError
 from headneck_plant.loop_settings import COMMAND, PERTURBATION, POLICY_INPUT, reorder_joints
 from headneck_plant.plant import PlantLoop
 from headneck_plant.plant_messages import OutputRates, PlantOutputs
@@ -143,7 +144,8 @@ class PlantNode(Node):
             f'plant {self.mode}: body {body_file}, dt {self.dt} s x {self.substeps} RK4 '
             f'substeps, backend {self.loop.settings.backend}, end_time '
             f'{self.end_time if self.ticker.end_tick is not None else "none"} s, '
-            f'q0 {list(self.q0)}')
+            f'q0 {list(self.q0)}, timing '
+            f'{self.loop.settings.timing.as_dict() if self.loop.motor else "none"}')
         self.startup.ready()
 
     @property
@@ -325,7 +327,8 @@ class PlantNode(Node):
 def main(args: Optional[List[str]] = None) -> None:
     """Run the plant node; exit code 0 (end_time or Ctrl-C), 1 (limit stop), 2 (bad config)."""
     code = run_node(PlantNode, NODE_NAME, (ValueError, BodyConfigError, FileNotFoundError,
-                                           ParameterException, CodegenError),
+                                           ParameterException, CodegenError,
+                                           TimingConfigError),
                     args, on_exit=lambda node: node.flush())
     if code != EXIT_OK:
         sys.exit(code)

@@ -15,6 +15,7 @@ from headneck_common.conventions import (
 from headneck_common.node import ParameterSpec
 from headneck_plant.integrator import IntegratorSettings
 from headneck_plant.loop_settings import PlantSettings
+from headneck_plant.neuromuscular import load_timing_file, NeuromuscularTiming
 from headneck_plant.policy import POLICY_LAWS, RECEDING
 
 MODES = ('realtime', 'lockstep')
@@ -26,6 +27,12 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
         'body_file', '',
         f'body YAML file; empty = the installed {DEFAULT_BODY} '
         '(headneck_common.resources.config_path)',
+        'string'),
+    ParameterSpec(
+        'timing_file', '',
+        'YAML file whose top-level timing: section (s) gives the motor delay and muscle '
+        'activation between a command and the joint torque (e.g. the MPC settings file of a '
+        'timed fit); empty = none: the command is the torque of its tick',
         'string'),
     ParameterSpec(
         'dt', TICK_DT,
@@ -182,7 +189,7 @@ def plant_settings(values: Mapping[str, Any], t0_ns: int) -> PlantSettings:
     """The loop's settings from the (checked) parameter values; tick 0 stamped ``t0_ns``.
 
     backend ``auto`` asks for the compiled step (the node falls back to casadi if compiling
-    fails)."""
+    fails). A ``timing_file`` is read here (a bad one raises TimingConfigError naming it)."""
     return PlantSettings(
         integrator=IntegratorSettings(values['dt'], values['substeps']),
         lockstep=values['mode'] == 'lockstep',
@@ -193,4 +200,6 @@ def plant_settings(values: Mapping[str, Any], t0_ns: int) -> PlantSettings:
         backend='casadi' if values['backend'] == 'casadi' else 'compiled', t0_ns=t0_ns,
         perturbation_lookahead=values['perturbation_lookahead'],
         command_max_age=values['command_max_age'], imu=values['imu'],
-        policy_law=values['policy_law'])
+        policy_law=values['policy_law'],
+        timing=load_timing_file(values['timing_file']) if values['timing_file']
+        else NeuromuscularTiming())
