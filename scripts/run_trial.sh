@@ -20,11 +20,21 @@ echo "[trial] output in $run"
 ros2run() { "$HEADNECK_ROOT/install/$1/lib/$1/$2" "${@:3}"; }
 stack="$(python -c 'from headneck_common.resources import config_path
 print(config_path("stack.yaml", "headneck_bringup"))')"
+# the report's offline reference runs the trial's MPC settings (--mpc-config FILE, last wins)
+report_mpc=()
+args=("$@")
+for i in "${!args[@]}"; do
+  case "${args[$i]}" in
+    --mpc-config) report_mpc=(--mpc-config "${args[$((i + 1))]:-}") ;;
+    --mpc-config=*) report_mpc=(--mpc-config "${args[$i]#--mpc-config=}") ;;
+  esac
+done
 status=0
 ros2run headneck_bringup launch_trial --stack "$stack" --mode realtime --duration 60 \
   --profile ap_0p3_4p0 --bag-dir "$run/bag" "$@" || status=$?
 if [ -f "$run/bag/metadata.yaml" ]; then
-  ros2run headneck_analysis report --bag "$run/bag" --out "$run/report" || status=$(( status ? status : $? ))
+  ros2run headneck_analysis report --bag "$run/bag" --out "$run/report" "${report_mpc[@]}" \
+    || status=$(( status ? status : $? ))
   echo "[trial] bag $run/bag, report $run/report/report.md"
 fi
 echo "[trial] exit $status"

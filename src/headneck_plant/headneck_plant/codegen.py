@@ -20,6 +20,7 @@ import time
 from typing import Callable, Dict, List, Optional, Sequence
 
 import casadi as ca
+import numpy as np
 
 from headneck_common import progress
 
@@ -216,3 +217,25 @@ def compiled(function: ca.Function, cflags: Sequence[str] = DEFAULT_CFLAGS) -> c
     """Shortcut: compile one function (cached) and return the loaded external function."""
     return load_compiled(compile_functions(function.name(), [function], cflags),
                          function.name())
+
+
+class BufferedCall:
+    """A CasADi function evaluated through ``Function.buffer()`` into preallocated arrays:
+    ``f(*args)`` copies the arguments in and returns the result arrays (reused: copy what
+    must outlive the next call). Not thread-safe."""
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+        self.args = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
+        self.res = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
+        self._buf, self._eval = function.buffer()
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *args: np.ndarray) -> List[np.ndarray]:
+        for dst, src in zip(self.args, args):
+            dst[:] = src
+        self._eval()
+        return self.res

@@ -27,7 +27,7 @@ from collections import deque
 from dataclasses import dataclass, fields
 import math
 from pathlib import Path
-from typing import Any, Deque, Mapping, Optional, Tuple, Union
+from typing import Any, Deque, Dict, Mapping, Optional, Tuple, Union
 
 import numpy as np
 
@@ -180,3 +180,43 @@ class MotorPath:
         """(n_m, 6) the commands issued but not yet at the muscles, oldest first (N m; empty
         before the first command)."""
         return np.array(list(self._line)).reshape(len(self._line), N_Q)
+
+
+class DelayedCommands:
+    """The commands of a plant with a motor delay of n_m ticks, by stamp (integer ns): the
+    command whose muscles act at tick k is the one stamped t_{k - n_m}, so in real time a
+    command is in time until n_m ticks after its own tick (the MPC's latency budget grows by
+    the motor delay). Before the first command's stamp its slots hold the first command (as
+    :class:`MotorPath` with ``initial`` None). Used by :class:`headneck_plant.plant.PlantLoop`
+    with a :class:`MotorPath` of the activation only.
+    """
+
+    def __init__(self, n_m: int, dt_ns: int) -> None:
+        self.n_m = int(n_m)
+        self.dt_ns = int(dt_ns)
+        self._by_stamp: Dict[int, np.ndarray] = {}
+        self._first: Optional[Tuple[int, np.ndarray]] = None
+
+    def put(self, stamp_ns: int, command: np.ndarray) -> None:
+        """Store an accepted command (N m, 6) stamped ``stamp_ns``."""
+        c = np.asarray(command, dtype=float).reshape(N_Q).copy()
+        if self._first is None or stamp_ns < self._first[0]:
+            self._first = (int(stamp_ns), c)
+        self._by_stamp[int(stamp_ns)] = c
+
+    def due(self, tick_ns: int) -> Tuple[int, Optional[np.ndarray]]:
+        """(slot stamp t_{k - n_m}, its command or None if it has not come) for tick t_k;
+        forgets the commands older than the slot but the newest of them (the held one)."""
+        slot = int(tick_ns) - self.n_m * self.dt_ns
+        older = [s for s in self._by_stamp if s < slot]
+        for s in sorted(older)[:-1]:
+            del self._by_stamp[s]
+        if self._first is not None and slot < self._first[0]:
+            return slot, self._first[1].copy()
+        c = self._by_stamp.get(slot)
+        return slot, None if c is None else c.copy()
+
+    def held(self, slot_ns: int) -> np.ndarray:
+        """The newest command stamped before ``slot_ns`` (zeros before any)."""
+        older = [s for s in self._by_stamp if s < slot_ns]
+        return self._by_stamp[max(older)].copy() if older else np.zeros(N_Q)

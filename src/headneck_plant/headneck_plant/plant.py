@@ -38,6 +38,11 @@ Stamp rules for an offered input (checked in this order, first failing rule is t
 
 An input with the same stamp as the held one replaces it (last writer wins).
 
+With a motor delay of n_m ticks (settings' ``timing``) the torque of tick k comes from the
+command stamped t_{k-n_m} (:class:`headneck_plant.neuromuscular.DelayedCommands`): in real
+time a command is in time until n_m ticks after its own tick and is ``stale`` only
+``command_max_age`` after that; a deadline miss is a slot whose command has not come.
+
 Real-time start gate (:class:`headneck_plant.schedule.StartGate`, used by the node): until the
 first command arrives the loop holds x_0 and is re-based (:meth:`PlantLoop.rebase`) onto the
 current wall-clock tick each period; the first valid command answering one of those x_0 copies
@@ -53,18 +58,18 @@ from dataclasses import dataclass, replace
 import math
 from typing import Dict, List, Optional, Sequence, Tuple
 
-import casadi as ca
 import numpy as np
 
 from headneck_common.conventions import (
     JOINT_NAMES, N_JOINT_STATE, N_PERTURBATION, N_Q, N_STATE, NS_PER_S, STATE_Q, STATE_QD)
-from headneck_plant.codegen import compile_functions, DEFAULT_CFLAGS, load_compiled
+from headneck_plant.codegen import (
+    BufferedCall, compile_functions, DEFAULT_CFLAGS, load_compiled)
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.imu import IMU_OUTPUTS, VirtualImu
 from headneck_plant.integrator import rk4
 from headneck_plant.markers import marker_shapes, MarkerShape
 from headneck_plant.model import BodyModel
-from headneck_plant.neuromuscular import MotorPath
+from headneck_plant.neuromuscular import DelayedCommands, MotorPath
 from headneck_plant.policy import FRESH, HELD, POLICY, Policy, PolicyFollower
 from headneck_plant.loop_settings import (
     COMMAND, INPUT_KINDS, PERTURBATION, PlantLimitError, PlantSettings, POLICY_INPUT,
@@ -99,26 +104,6 @@ class HeadSignals:
     angular_velocity: np.ndarray
 
 
-class _Buffered:
-    """A CasADi function evaluated through ``Function.buffer()`` into preallocated arrays."""
-
-    def __init__(self, function: ca.Function) -> None:
-        self.function = function
-        self.args = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
-        self.res = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
-        self._buf, self._eval = function.buffer()
-        for i, a in enumerate(self.args):
-            self._buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self._buf.set_res(i, memoryview(r))
-
-    def __call__(self, *args: np.ndarray) -> List[np.ndarray]:
-        for dst, src in zip(self.args, args):
-            dst[:] = src
-        self._eval()
-        return self.res
-
-
 class PlantLoop:
     """The plant's tick loop: x_k, k, held inputs, counters; see the module docstring.
 
@@ -143,14 +128,14 @@ class PlantLoop:
         if settings.backend == 'compiled':
             lib = compile_functions('headneck_plant_loop', functions, COMPILED_CFLAGS)
             functions = [load_compiled(lib, f.name()) for f in functions]
-        self._step, self._head, self._points = (_Buffered(f) for f in functions)
-        self._imu: Optional[_Buffered] = None
+        self._step, self._head, self._points = (BufferedCall(f) for f in functions)
+        self._imu: Optional[BufferedCall] = None
         if settings.imu:
             imu = VirtualImu(self.dynamics).function
             if settings.backend == 'compiled':
                 imu = load_compiled(compile_functions('headneck_plant_imu', [imu],
                                                       COMPILED_CFLAGS), imu.name())
-            self._imu = _Buffered(imu)
+            self._imu = BufferedCall(imu)
         self._x_last_step: Optional[np.ndarray] = None
         """x_k of the last step x_k -> x_{k+1} (None before the first)."""
         self._q_min = np.asarray(body.limits.q_min, dtype=float)
@@ -167,11 +152,13 @@ class PlantLoop:
         self._d_ahead: Dict[int, np.ndarray] = {}  # lockstep: stamp -> d, stamps > t_k
         self._tau_applied = np.zeros(N_Q)
         self._d_applied = np.zeros(N_PERTURBATION)
-        self.motor: Optional[MotorPath] = (
-            None if settings.timing.is_zero
-            else MotorPath(settings.timing, None, settings.integrator.dt))
-        """The motor delay line and activation (None without timing): the command c_k chosen
-        for tick k becomes the applied torque a_k (``applied_torque``)."""
+        timing = settings.timing
+        n_m = timing.ticks(settings.integrator.dt)[1]
+        self.delayed = DelayedCommands(n_m, settings.dt_ns) if n_m else None
+        """Motor delay: the command applied at tick k is the one stamped t_{k-n_m}."""
+        self.motor = None if timing.is_zero else MotorPath(
+            replace(timing, motor_delay=0.0), None, settings.integrator.dt)
+        """The activation (None without timing): command -> applied torque a_k."""
         self.rejections: Dict[str, Dict[str, int]] = {
             kind: {r: 0 for r in REJECT_REASONS} for kind in INPUT_KINDS}
         """Rejected inputs by kind and reason."""
@@ -183,7 +170,7 @@ class PlantLoop:
         """Set when a step left the limits; the loop no longer advances."""
         self.follower = PolicyFollower(settings.dt_ns, settings.max_torque,
                                        settings.policy_law)
-        self._base_input = _Buffered(self.dynamics.base_input)
+        self._base_input = BufferedCall(self.dynamics.base_input)
         """b(x, d) for the policy's base-input feedforward (policy ticks only)."""
         """The newest MPC policy (real time: applied to ticks without u_k)."""
         self.policy_ticks = 0
@@ -240,13 +227,15 @@ class PlantLoop:
         if held is not None and stamp_ns < held[0]:
             return 'out_of_order'
         realtime_d = kind == PERTURBATION and not self.settings.lockstep
+        lag = 0     # a delayed command is still in time n_m ticks after its own
         if self.settings.lockstep:
             max_age = 0.0
         elif kind == PERTURBATION:
             max_age = self.settings.perturbation_max_age
         else:
             max_age = self.settings.command_max_age
-        oldest = tick - int(round(max_age * NS_PER_S))
+            lag = self.delayed.n_m * self.settings.dt_ns if self.delayed else 0
+        oldest = tick - int(round(max_age * NS_PER_S)) - lag
         if stamp_ns < oldest:
             return 'stale'
         if stamp_ns > tick and not realtime_d:
@@ -277,6 +266,8 @@ class PlantLoop:
         if reason is not None:
             return self.reject(COMMAND, reason)
         self._tau_held = (int(stamp_ns), arr.copy())
+        if self.delayed is not None:
+            self.delayed.put(int(stamp_ns), arr)
         return None
 
     def offer_perturbation(self, stamp_ns: int, d: Sequence[float]) -> Optional[str]:
@@ -341,6 +332,8 @@ class PlantLoop:
         if stamp_ns is not None:
             held = min(held, int(stamp_ns))
         self._tau_held = (held, np.asarray(tau, dtype=float).copy())
+        if self.delayed is not None:
+            self.delayed.put(held, self._tau_held[1])
 
     def _needs_perturbation(self) -> bool:
         return self.settings.lockstep and self.settings.require_perturbation
@@ -383,15 +376,23 @@ class PlantLoop:
         tick = self.stamp_ns()
         step = None
         d = self._d_held[1] if self._d_held is not None else np.zeros(N_PERTURBATION)
-        if self._tau_held is not None and self._tau_held[0] == tick:
-            tau, source = self._tau_held[1], FRESH
+        if self.delayed is not None:      # the command whose muscles act now
+            slot, tau = self.delayed.due(tick)
+        else:
+            slot = tick
+            fresh = self._tau_held is not None and self._tau_held[0] == tick
+            tau = self._tau_held[1] if fresh else None
+        if tau is not None:
+            source = FRESH
         else:
             planned = None
             if not self.settings.lockstep and self.follower.policy is not None:
                 b = self._base_input(self._x, d)[0]
-                planned = self.follower.torque(tick, self._x[:N_JOINT_STATE], b)
+                planned = self.follower.torque(slot, self._x[:N_JOINT_STATE], b)
             if planned is not None:
                 (step, tau), source = planned, POLICY
+            elif self.delayed is not None:
+                tau, source = self.delayed.held(slot), HELD
             else:
                 tau = self._tau_held[1] if self._tau_held is not None else np.zeros(N_Q)
                 source = HELD

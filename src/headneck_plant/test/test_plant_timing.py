@@ -9,6 +9,7 @@ from headneck_plant.loop_settings import PlantSettings
 from headneck_plant.neuromuscular import MotorPath, NeuromuscularTiming, TimingConfigError
 from headneck_plant.plant import PlantLoop
 from headneck_plant.plant_parameters import PARAMETERS, plant_settings
+from headneck_plant.policy import FRESH
 
 pytestmark = pytest.mark.unit
 
@@ -74,3 +75,30 @@ def test_timing_file_parameter(tmp_path):
         plant_settings(_values(timing_file=str(f)), 0)
     with pytest.raises(TimingConfigError, match=r'missing.yaml: cannot read'):
         plant_settings(_values(timing_file=str(tmp_path / 'missing.yaml')), 0)
+
+
+def test_realtime_command_is_in_time_until_its_muscles_need_it(body, dyn):
+    # motor delay 10 ms = 2 ticks: the command stamped t_j acts from tick j + 2, so it may
+    # come up to two ticks late without a deadline miss; a slot whose command never came is
+    # a miss (the newest earlier command held)
+    loop = PlantLoop(body, PlantSettings(lockstep=False, timing=TIMING), dynamics=dyn)
+    c0, c1, c3 = np.full(6, -0.5), np.full(6, -0.4), np.full(6, -0.3)
+    applied = []
+
+    def step():
+        loop.offer_perturbation(loop.stamp_ns(), np.zeros(6))
+        loop.advance()
+        applied.append(loop.last_source)
+
+    assert loop.offer_command(loop.stamp_ns(0), c0) is None
+    step()                                            # tick 0: slot t_-2, the first command
+    step()                                            # tick 1: slot t_-1, the first command
+    assert loop.offer_command(loop.stamp_ns(1), c1) is None     # late by one tick
+    step()                                            # tick 2: slot t_0 = c0
+    assert loop.offer_command(loop.stamp_ns(3), c3) is None
+    step()                                            # tick 3: slot t_1 = c1, in time
+    assert loop.deadline_misses == 0 and applied == [FRESH] * 4
+    step()                                            # tick 4: slot t_2 never came
+    assert loop.deadline_misses == 1 and loop.held_ticks == 1
+    step()                                            # tick 5: slot t_3 = c3
+    assert loop.deadline_misses == 1 and applied[-1] == FRESH
