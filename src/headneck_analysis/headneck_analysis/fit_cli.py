@@ -79,7 +79,7 @@ def _run(args: argparse.Namespace) -> int:
         sagittal = [r for r in readings if {'pitch', 'x_rh'} & set(r.model_signals)]
         if not sagittal and any('roll' in r.model_signals for r in readings):
             if args.timing:
-                raise UserInputError('fit: --timing fits head pitch and X_RH readings, '
+                raise UserInputError('--timing fits head pitch and X_RH readings, '
                                      f'{args.published} holds head roll only')
             from headneck_analysis import fit_lateral
             _, lines = fit_lateral.run(readings, args.out, args.mpc_config, args.body,
@@ -97,7 +97,7 @@ def _run(args: argparse.Namespace) -> int:
         print('\n'.join(lines))
         return 0
     if args.body is not None or args.no_global:
-        raise UserInputError('fit: --body and --no-global go with --published')
+        raise UserInputError('--body and --no-global go with --published')
     from headneck_analysis.mpc_adapter import data_bounds, write_mpc_config, write_weights_yaml
     from headneck_common.resources import config_path
     settings = load_fit_settings(args.config or config_path('fit.yaml', 'headneck_analysis'))

@@ -85,7 +85,7 @@ def test_fit_published_command_writes_loadable_weights(tmp_path, capsys):
 @pytest.mark.parametrize('argv, needle', [
     (['--published', 'no_such_reading'], 'published FRF'),
     (['--trials', 'x.csv', '--body', 'b.yaml'],
-     '--body, --no-global and --timing go with --published'),
+     '--body and --no-global go with --published'),
 ])
 def test_fit_published_bad_input_exits_2_with_one_line(tmp_path, capsys, argv, needle):
     assert fit_main(argv + ['--out', str(tmp_path / 'w.yaml')]) == 2
