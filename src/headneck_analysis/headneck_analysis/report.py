@@ -46,7 +46,7 @@ elsewhere (metrics, published, sickness, simulator).
 import argparse
 from pathlib import Path
 import sys
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, List, Optional, Sequence, Tuple
 
 import matplotlib
 import matplotlib.ticker
@@ -58,6 +58,8 @@ from headneck_analysis.sickness_cli import sickness_section
 from headneck_analysis.published import (
     comparison_rows, F_REPORT, load_published, model_frf, PublishedFrf, PublishedFrfError)
 from headneck_analysis.published_compare import comparison_section, reading_frequencies
+from headneck_analysis.report_reference import (  # noqa: F401 (offline_reference re-exported)
+    kept_up, MIN_OFFLINE_VAF, offline_reference, recorded_mpc_settings)
 from headneck_common.conventions import HEAD_UNITS
 from headneck_common.user_input import one_line, run_cli, UserInputError
 from perturbation_player.signals import ProfileError
@@ -70,9 +72,6 @@ LABELS = {'x_rh': 'head x displacement rel. trunk', 'v_rh': 'head x velocity rel
 """Axis titles of the head signals."""
 
 FREQ_TICKS = (0.3, 0.5, 1.0, 2.0, 4.0, 8.0)
-MIN_OFFLINE_VAF = 95.0
-"""%, ours: a real-time trial whose head pitch or X_RH follows its own offline loop less than
-this did not keep up (lockstep gives 100 %, a quiet real-time run 100.0 %)."""
 EXIT_NOT_KEPT_UP = 3
 """Exit code of ``report --bag`` for such a trial (as launch_trial's for one that missed too
 many deadlines)."""
@@ -351,22 +350,6 @@ def match_profile(d: np.ndarray, dt: float) -> Tuple[Any, int]:
                          '/trunk/accel samples; pass --profile NAME')
 
 
-def offline_reference(bag: Trial, mpc_config: Optional[Path] = None) -> Trial:
-    """The offline simulation (RTI MPC of ``mpc_config``, default the installed
-    config/mpc.yaml; plant from rest) of the bag's recorded perturbation, on the bag's time
-    grid. Give the MPC settings file the trial ran with: another file's weights give another
-    response (the paper's weights against the default reference: head-pitch VAF -1.3 %)."""
-    from headneck_plant.dynamics import Dynamics
-    from headneck_plant.model import default_body_path, load_body
-    from headneck_analysis.simulator import make_controller, simulate
-    dyn = Dynamics(load_body(default_body_path()))
-    res = simulate(make_controller('rti', dyn, mpc_config=mpc_config), dyn, bag.d)
-    if not res.completed:
-        raise RuntimeError(f'offline simulation stopped at tick {res.stopped_at} (limits)')
-    return Trial(bag.t.copy(), bag.d.copy(), res.signals, 'offline simulation', bag.period,
-                 bag.excited)
-
-
 def bag_report(bag_path: Path, out: Path, experiment: Optional[Path] = None,
                profile: Optional[str] = None, label: Optional[str] = None,
                skip_periods: int = 1, published: Sequence[PublishedFrf] = (),
@@ -406,6 +389,8 @@ def bag_report(bag_path: Path, out: Path, experiment: Optional[Path] = None,
         a = max(a, 0)
         whole = min(whole, (n - a) // p)
     else:
+        if mpc_config is None:
+            mpc_config = recorded_mpc_settings(bag_path)
         ref, model = offline_reference(bag, mpc_config), bag
         ref_label = 'offline simulation'
         notes.append('Reference: the offline simulation of the recorded perturbation (RTI '
@@ -420,19 +405,6 @@ def bag_report(bag_path: Path, out: Path, experiment: Optional[Path] = None,
     with path.open('a', encoding='utf-8') as fh:
         fh.write('\n'.join(sickness_section(bag_path, out)) + '\n')
     return path, kept
-
-
-def kept_up(vaf: Dict[str, float]) -> Optional[str]:
-    """None if head pitch and X_RH follow the offline loop (VAF >= MIN_OFFLINE_VAF %), else
-    why not: the trial did not run as the model would (deadline misses, a late perturbation),
-    so its bag shows the stack's timing more than the model's response."""
-    low = {k: vaf[k] for k in ('pitch', 'x_rh') if not vaf[k] >= MIN_OFFLINE_VAF}
-    if not low:
-        return None
-    return (', '.join(f'{k} VAF {v:.1f} %' for k, v in low.items()) + f' against the offline '
-            f'loop (< {MIN_OFFLINE_VAF:g} %): the bag does not show the model\'s response to '
-            'its perturbation (deadline misses: repeat the trial on a quieter machine or in '
-            'lockstep; or the trial ran other MPC settings: give them with --mpc-config)')
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -10,6 +10,7 @@ injection: docs/nodes.md.
 
 from dataclasses import replace
 import math
+from pathlib import Path
 import sys
 from typing import Dict, List, Optional
 
@@ -92,6 +93,9 @@ class MpcNode(Node):
         self._declare()
         cfg = self.config_file or str(config_path('mpc.yaml', 'headneck_mpc'))
         self.settings = load_mpc_settings(cfg)
+        self.settings_file = str(Path(cfg).resolve())
+        """The settings file, in the diagnostics (``settings_file``): a report of the bag
+        runs its offline reference with it."""
         self.lockstep = bool(self.get_parameter('use_sim_time').value)
         if self.lockstep:
             # No deadline in lockstep (the plant waits): a slow solve must not change the
@@ -340,6 +344,7 @@ class MpcNode(Node):
         values, message, warn = self.report.report(
             self.controller.stats, self.planner.counts, self.counts, self.waits.longest_ms,
             self.mode, self.lockstep)
+        values = {**values, 'settings_file': self.settings_file}
         status = diagnostic_status(f'{NODE_NAME}: controller', NODE_NAME,
                                    level_for(0, int(warn)), message, values)
         self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), [status]))

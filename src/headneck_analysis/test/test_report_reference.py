@@ -1,0 +1,37 @@
+"""The report's offline reference takes the MPC settings the trial recorded."""
+
+from pathlib import Path
+
+import pytest
+
+from headneck_analysis.report_reference import recorded_mpc_settings
+
+pytestmark = pytest.mark.unit
+
+
+def _bag(path: Path, values) -> Path:
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    T = store.types
+    status = T['diagnostic_msgs/msg/DiagnosticStatus'](
+        level=0, name='headneck_mpc: controller', message='ok', hardware_id='headneck_mpc',
+        values=[T['diagnostic_msgs/msg/KeyValue'](key=k, value=v) for k, v in values])
+    stamp = T['builtin_interfaces/msg/Time'](sec=1, nanosec=0)
+    msg = T['diagnostic_msgs/msg/DiagnosticArray'](
+        header=T['std_msgs/msg/Header'](stamp=stamp, frame_id=''), status=[status])
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray',
+                                typestore=store)
+        w.write(conn, 10**9, store.serialize_cdr(msg, conn.msgtype))
+    return path
+
+
+def test_the_settings_file_of_the_mpc_diagnostics(tmp_path):
+    settings = tmp_path / 'timed.yaml'
+    settings.write_text('mpc: {}\n')
+    bag = _bag(tmp_path / 'bag', [('status', 'ok'), ('settings_file', str(settings))])
+    assert recorded_mpc_settings(bag) == settings
+    assert recorded_mpc_settings(_bag(tmp_path / 'old', [('status', 'ok')])) is None
+    gone = _bag(tmp_path / 'gone', [('settings_file', str(tmp_path / 'deleted.yaml'))])
+    assert recorded_mpc_settings(gone) is None
