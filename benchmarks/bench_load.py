@@ -190,8 +190,9 @@ def case_stack(work: Path, case: str, mpc_config: Optional[Path]) -> Path:
     doc = yaml.safe_load(text)
     nodes = doc['stack']['nodes']
     mpc = nodes['mpc'].setdefault('parameters', {})
-    if mpc_config is not None:
+    if mpc_config is not None:     # as launch_trial --mpc-config: MPC and plant (its timing)
         mpc['config_file'] = str(mpc_config.resolve())
+        nodes['plant'].setdefault('parameters', {})['timing_file'] = str(mpc_config.resolve())
     if case in STALL_CASES:
         mpc.update(stall_at_tick=STALL_AFTER, stall_ticks=STALL_TICKS, stall_every=STALL_EVERY)
         nodes['plant'].setdefault('parameters', {})['policy_law'] = STALL_CASES[case]
