@@ -133,6 +133,9 @@ def main() -> None:
         parser.error('--seconds must give at least 2 ticks')
 
     settings = load_mpc_settings(args.config or config_path('mpc.yaml', 'headneck_mpc'))
+    if not settings.timing.is_zero:
+        parser.error(f'--config {args.config}: has a timing: section; the comparisons here '
+                     '(IPOPT, converged SQP) have no timing: give it as --timing-config')
     if args.openmp is not None:
         settings = replace(settings, prepare_openmp=args.openmp == 'on')
     # No feedback budget in the benchmark: a host stall must show up in the timings, not

@@ -230,15 +230,21 @@ def fit_published(readings: Sequence[PublishedFrf], model: LinearModel, horizon:
                               obj.evaluations, time.perf_counter() - t0)
 
 
-def fit_model(mpc_config: Optional[Path] = None, body: Optional[Path] = None
-              ) -> Tuple[object, object, LinearModel]:
+def fit_model(mpc_config: Optional[Path] = None, body: Optional[Path] = None,
+              timing_ok: bool = False) -> Tuple[object, object, LinearModel]:
     """(MPC settings of ``mpc_config`` (default mpc.yaml), the Dynamics of ``body`` (default
     the settings'), their LinearModel at the settings' dt and substeps): what every
-    ``fit --published`` variant fits on."""
+    ``fit --published`` variant fits on. Settings with a ``timing:`` section are refused
+    unless ``timing_ok`` (a fit without timing would not fit the controller they describe)."""
     from headneck_analysis.mpc_adapter import default_settings
+    from headneck_common.user_input import UserInputError
     from headneck_plant.dynamics import Dynamics
     from headneck_plant.model import load_body
     mpc = default_settings(mpc_config)
+    if not timing_ok and not mpc.timing.is_zero:
+        raise UserInputError(f'{mpc_config}: the settings have a timing: section; fit the '
+                             'timing with the weights (--timing) or start from settings '
+                             'without one')
     if body is not None:
         dyn = Dynamics(load_body(body))
     else:

@@ -191,7 +191,7 @@ def run(readings: Sequence[PublishedFrf], out, mpc_config=None, body=None,
     from headneck_analysis.fit_published import fit_model
     from headneck_analysis.mpc_adapter import weights_from_settings, write_weights_yaml
     out = Path(out)
-    mpc, _, model = fit_model(mpc_config, body)
+    mpc, _, model = fit_model(mpc_config, body, timing_ok=True)
 
     def say(line: str) -> None:
         if not quiet:

@@ -364,7 +364,7 @@ def model_frf(freqs: Sequence[float], mpc_config: Optional[Path] = None,
     w = weights if weights is not None else weights_from_settings(settings)
     model = LinearModel(dyn, settings.dt, settings.substeps)
     return head_frf(model, roll_rows(dyn), w, settings.horizon, settings.torque_reference,
-                    freqs)
+                    freqs, settings.timing)
 
 
 def roll_rows(dynamics: Any) -> np.ndarray:
@@ -382,11 +382,14 @@ def roll_rows(dynamics: Any) -> np.ndarray:
 
 
 def head_frf(model: Any, rows_roll: np.ndarray, weights: Any, horizon: int,
-             torque_reference: str, freqs: Sequence[float]) -> Dict[str, np.ndarray]:
+             torque_reference: str, freqs: Sequence[float], timing: Any = None
+             ) -> Dict[str, np.ndarray]:
     """First-order FRF of the linearized MPC loop of ``model`` (a
     :class:`headneck_analysis.linearized.LinearModel`): the head signals per trunk x
     acceleration and :data:`ROLL_SIGNALS` (output rows ``rows_roll``, :func:`roll_rows`) per
-    trunk y acceleration, at ``freqs`` (Hz), SI.
+    trunk y acceleration, at ``freqs`` (Hz), SI. With a neuromuscular ``timing`` (a
+    :class:`headneck_plant.neuromuscular.NeuromuscularTiming`) the loop is
+    :func:`headneck_analysis.timed_loop.timed_closed_loop`'s.
 
     Raises:
         PublishedFrfError: the loop is unstable on the states either input reaches.
@@ -394,7 +397,11 @@ def head_frf(model: Any, rows_roll: np.ndarray, weights: Any, horizon: int,
     from dataclasses import replace
     from headneck_analysis.linear_loop import closed_loop
     from headneck_common.conventions import HEAD_SIGNALS
-    cl = closed_loop(model, weights, horizon, torque_reference, order=1)
+    if timing is not None and not timing.is_zero:
+        from headneck_analysis.timed_loop import timed_closed_loop
+        cl = timed_closed_loop(model, weights, horizon, timing, torque_reference)
+    else:
+        cl = closed_loop(model, weights, horizon, torque_reference, order=1)
     for channel, what in ((SIGNAL_AXIS['pitch'], 'anterior-posterior'),
                           (SIGNAL_AXIS['roll'], 'lateral')):
         idx = cl.reachable([channel])
@@ -403,7 +410,10 @@ def head_frf(model: Any, rows_roll: np.ndarray, weights: Any, horizon: int,
                                     f'({what}) for these weights and body')
     f = np.asarray(freqs, dtype=float)
     h = cl.frf(f, SIGNAL_AXIS['pitch'])
-    lateral = replace(cl, c=np.asarray(rows_roll)[:, model.keep],
+    extra = cl.a.shape[0] - len(model.keep)     # timing's states follow the plant's
+    c_roll = np.hstack([np.asarray(rows_roll)[:, model.keep],
+                        np.zeros((len(ROLL_SIGNALS), extra))])
+    lateral = replace(cl, c=c_roll,
                       d=np.zeros((len(ROLL_SIGNALS), cl.d.shape[1])))
     hr = lateral.frf(f, SIGNAL_AXIS['roll'])
     out = {k: h[:, i] for i, k in enumerate(HEAD_SIGNALS)}

@@ -30,7 +30,7 @@ from headneck_analysis.linearized import LinearMpcSpec, MpcWeights
 from headneck_analysis.linear_loop import LinearMpcController
 from headneck_analysis.progress import Progress
 from headneck_common.conventions import N_STATE
-from headneck_common.user_input import run_cli
+from headneck_common.user_input import run_cli, UserInputError
 from headneck_mpc.simulate import run_closed_loop
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
@@ -181,10 +181,14 @@ def make_controller(kind: str, dynamics: Dynamics, weights: Optional[MpcWeights]
     timing instead of the settings' (the linear controller has none: refused)."""
     if kind == 'linear':
         if timing is not None and not timing.is_zero:
-            raise ValueError('controller linear: no neuromuscular timing (use rti)')
+            raise UserInputError('controller linear: no neuromuscular timing (use rti)')
         if mpc_config is not None:
             from headneck_analysis.mpc_adapter import default_settings, linear_spec
-            spec = linear_spec(default_settings(mpc_config), weights)
+            settings = default_settings(mpc_config)
+            if not settings.timing.is_zero:
+                raise UserInputError(f'{mpc_config}: timing: the linear controller has no '
+                                     'neuromuscular timing (use rti)')
+            spec = linear_spec(settings, weights)
         else:
             spec = LinearMpcSpec() if weights is None else LinearMpcSpec(weights=weights)
         if torque_reference is not None:

@@ -42,7 +42,7 @@ def confirm(settings_file: Path, readings: Sequence[PublishedFrf], body=None) ->
     if len(conditions) != 1 or conditions[0] not in PROFILES:
         return []
     profile = load_profile(PROFILES[conditions[0]])
-    mpc, dyn, model = fit_model(settings_file, body)
+    mpc, dyn, model = fit_model(settings_file, body, timing_ok=True)
     start = time.monotonic()
     d = profile.samples(mpc.dt)
     res = simulate(make_controller('rti', dyn, mpc_config=settings_file), dyn, d)

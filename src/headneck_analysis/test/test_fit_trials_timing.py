@@ -89,3 +89,19 @@ def test_fit_command_writes_the_timing_the_mpc_loads(setup, tmp_path, capsys):
     timing = load_mpc_settings(out).timing
     assert timing.as_dict() == pytest.approx(written) and timing.activation >= 0.01
     assert 'neuromuscular timing (s' in capsys.readouterr().out
+
+
+def test_timed_settings_are_refused_where_timing_would_be_ignored(tmp_path):
+    from headneck_analysis.fit_published import fit_model
+    from headneck_analysis.published import model_frf
+    from headneck_analysis.simulator import make_controller
+    from headneck_common.user_input import UserInputError
+    timed = tmp_path / 'timed.yaml'
+    timed.write_text('mpc: {horizon: 25}\ntiming: {sensory_delay: 0.01, activation: 0.02}\n')
+    with pytest.raises(UserInputError, match='timing: section'):
+        fit_model(timed)                           # fit --published without --timing
+    with pytest.raises(UserInputError, match='linear controller has no'):
+        make_controller('linear', Dynamics(load_body(default_body_path())), mpc_config=timed)
+    # the linearized FRF of the report takes the timing into account
+    plain, with_timing = model_frf([8.0]), model_frf([8.0], mpc_config=timed)
+    assert abs(with_timing['pitch'][0] - plain['pitch'][0]) > 1e-3 * abs(plain['pitch'][0])

@@ -16,6 +16,12 @@ activation factor per tick). At tick k, given the plant state x_k and perturbati
    the first control is the command c_k, which the plant's motor path applies from tick
    k + n_m on.
 
+Every call is taken as the next tick: a real-time MPC node that drops states (it answers the
+newest, ``states_dropped``) makes the senses and the efference copy lag by the dropped ticks
+until they are n_s + n_m calls old (the activation model's error then decays with tau_act).
+The prediction message of the MPC node (``publish_prediction``) labels the predicted states
+from the state's own stamp, n_m ticks before they are predicted for.
+
 The efference copy starts full of the first command and the activation model at it, as the
 plant's motor path does (:class:`headneck_plant.neuromuscular.MotorPath` with ``initial``
 None): both describe a person already holding the first command's torque. The first tick
@@ -30,6 +36,7 @@ command held).
 """
 
 from dataclasses import replace
+import math
 from typing import Optional, Tuple
 
 import casadi as ca
@@ -145,6 +152,8 @@ class TimedController:
             if x.shape != (N_STATE,) or d.shape != (N_PERTURBATION,):
                 raise ValueError(f'x, d: expected {N_STATE} and {N_PERTURBATION} values, got '
                                  f'{x.size} and {d.size}')
+        if not math.isfinite(float(np.add.reduce(x)) + float(np.add.reduce(d))):
+            raise ValueError('x/d: non-finite value')     # never into the senses
         ring = self.n_s + 1
         if self._ring_pos < 0:                 # before the start: at rest as at tick 0
             self._xs_ring[:] = x

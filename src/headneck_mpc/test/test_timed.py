@@ -1,6 +1,5 @@
 """The MPC with neuromuscular timing (headneck_mpc.timed): settings, efference copy, policy."""
 
-from dataclasses import replace
 import math
 
 import numpy as np
@@ -104,4 +103,5 @@ def test_settings_file_timing_section(tmp_path):
     f.write_text('mpc: {timing: {sensory_delay: 0.01}}\n')
     with pytest.raises(MpcConfigError, match='top-level section'):
         load_mpc_settings(f)
-    assert replace(s, timing=NeuromuscularTiming()).timing.is_zero
+    f.write_text('mpc: {horizon: 25}\n')
+    assert load_mpc_settings(f).timing.is_zero       # no section: the model without timing

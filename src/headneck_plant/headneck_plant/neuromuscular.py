@@ -200,7 +200,7 @@ class DelayedCommands:
     def put(self, stamp_ns: int, command: np.ndarray) -> None:
         """Store an accepted command (N m, 6) stamped ``stamp_ns``."""
         c = np.asarray(command, dtype=float).reshape(N_Q).copy()
-        if self._first is None or stamp_ns < self._first[0]:
+        if self._first is None or stamp_ns <= self._first[0]:
             self._first = (int(stamp_ns), c)
         self._by_stamp[int(stamp_ns)] = c
 

@@ -332,8 +332,10 @@ class PlantLoop:
         if stamp_ns is not None:
             held = min(held, int(stamp_ns))
         self._tau_held = (held, np.asarray(tau, dtype=float).copy())
-        if self.delayed is not None:
-            self.delayed.put(held, self._tau_held[1])
+        if self.delayed is not None:   # the muscles held it before t0: slots t0 - n_m dt ..
+            for stamp in {held, *(int(t0_ns) - j * self.settings.dt_ns
+                                  for j in range(1, self.delayed.n_m + 1))}:
+                self.delayed.put(stamp, self._tau_held[1])
 
     def _needs_perturbation(self) -> bool:
         return self.settings.lockstep and self.settings.require_perturbation
@@ -354,7 +356,8 @@ class PlantLoop:
     def advance(self) -> np.ndarray:
         """Integrate x_k -> x_{k+1} with the held inputs, check limits, k += 1; return x_{k+1}.
 
-        Torque: u_k if held (stamp t_k, ``last_source`` FRESH); else ``deadline_misses`` += 1
+        Torque: u_k if held (stamp t_k; with a motor delay the command stamped t_{k-n_m}),
+        ``last_source`` FRESH; else ``deadline_misses`` += 1
         and, in real time, the held policy at x_k and b(x_k, d_k) if it covers t_k
         (``policy_ticks`` += 1,
         POLICY), otherwise the last accepted command, zeros before the first

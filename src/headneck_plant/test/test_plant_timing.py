@@ -102,3 +102,16 @@ def test_realtime_command_is_in_time_until_its_muscles_need_it(body, dyn):
     assert loop.deadline_misses == 1 and loop.held_ticks == 1
     step()                                            # tick 5: slot t_3 = c3
     assert loop.deadline_misses == 1 and applied[-1] == FRESH
+
+
+def test_start_gate_fills_the_slots_before_t0(body, dyn):
+    # the start command answered an earlier copy of x_0: the slots t0 - 2 dt, t0 - dt still
+    # hold it (the muscles held it), so ticks 0 and 1 are no deadline misses
+    loop = PlantLoop(body, PlantSettings(lockstep=False, timing=TIMING), dynamics=dyn)
+    dt = loop.settings.dt_ns
+    t0 = 100 * dt
+    loop.start(t0, np.full(6, -0.5), stamp_ns=t0 - 7 * dt)
+    for _ in range(2):
+        loop.offer_perturbation(loop.stamp_ns(), np.zeros(6))
+        loop.advance()
+    assert loop.deadline_misses == 0 and loop.last_source == FRESH
