@@ -225,9 +225,11 @@ def test_mpc_killed_mid_trial(tmp_path, trial_launcher):
     cmds = n.from_t0['/headneck/torque_cmd']
     fresh = n.tick_sources.get('fresh', 0)      # ticks the plant ran on a command of its tick
     # the plant ticked on without commands: every tick without a fresh command is a miss (the
-    # plant's own count; the recorder, stopped with the failed trial, may lack the last
-    # command in flight, so it holds at most the commands the plant used)
-    assert ticks > fresh >= cmds, (n, out)
+    # plant's own count). The recorded commands and the fresh ticks differ both ways: the
+    # recorder, stopped with the failed trial, may lack the last command in flight (measured
+    # fresh 210, recorded 209), and a command late for its tick is recorded but was not fresh
+    # (measured fresh 204, recorded 206); both end before the plant does
+    assert ticks > fresh and ticks > cmds, (n, out)
     assert int(n.plant_number('deadline_misses')) >= ticks - fresh, (n, out)
     assert n.plant.get('state') in ('limit_stop', 'running'), n.plant
     assert n.distinct_from_t0['/headneck/joint_states'] >= ticks, n
