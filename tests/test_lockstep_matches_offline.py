@@ -50,7 +50,8 @@ def _offline(n: int, config: str):
     return simulate(controller, plant_dyn, d, SimulationSettings()), d
 
 
-@pytest.mark.parametrize('config', ['mpc.yaml', 'mpc_b8ec_timing_fit.yaml'])
+@pytest.mark.parametrize('config', ['mpc.yaml', 'mpc_b8ec_timing_fit.yaml',
+                                    'mpc_b8ec_vestibular_fit.yaml'])
 def test_lockstep_trial_reproduces_the_offline_loop(tmp_path, config):
     n = int(round(DURATION / 0.005))
     bag_dir = tmp_path / 'bag'

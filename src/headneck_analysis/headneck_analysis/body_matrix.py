@@ -1,8 +1,9 @@
 """Every shipped body in every shipped profile through the offline closed loop (ROS-free).
 
 Each case is :func:`headneck_analysis.simulator.simulate` of the plant and the RTI MPC of
-mpc.yaml predicting with the case's body (its weights and torque bounds scaled to the body by
-``body_scaling``, :mod:`headneck_mpc.body_scaling`), from upright rest. The figures per case:
+mpc.yaml (or ``--mpc-config``, its neuromuscular timing in MPC and plant alike) predicting
+with the case's body (its weights and torque bounds scaled to the body by ``body_scaling``,
+:mod:`headneck_mpc.body_scaling`), from upright rest. The figures per case:
 whether the run completed inside the body's limits, the peak head pitch relative to the trunk
 (rad, + flexion) and head roll (lower + upper roll joint, rad, + to the left), the peak torque
 (N m), and the peak pitch and roll over those of the reference body in the same profile.
@@ -10,7 +11,7 @@ whether the run completed inside the body's limits, the peak head pitch relative
 CLI (docs/science.md, "Bodies", prints a Markdown table, writes JSON with ``--out``)::
 
     python -m headneck_analysis.body_matrix [--bodies ...] [--profiles ...]
-        [--duration 42] [--out matrix.json]
+        [--duration 42] [--mpc-config FILE] [--out matrix.json]
 """
 
 import argparse
@@ -59,9 +60,10 @@ class MatrixRow:
     qp_failures: int
 
 
-def run_case(body_file: str, profile: str, duration: Optional[float] = None) -> MatrixRow:
+def run_case(body_file: str, profile: str, duration: Optional[float] = None,
+             mpc_config: Optional[Path] = None) -> MatrixRow:
     """``body_file`` (a shipped body name or a path) riding ``profile`` (cropped to
-    ``duration`` s if given) with the default MPC settings."""
+    ``duration`` s if given) with the MPC settings of ``mpc_config`` (default mpc.yaml)."""
     from headneck_analysis.simulator import load_profile, make_controller, simulate
     from headneck_common.resources import config_path
     from headneck_plant.dynamics import Dynamics
@@ -71,7 +73,7 @@ def run_case(body_file: str, profile: str, duration: Optional[float] = None) -> 
     d = load_profile(profile).samples(TICK_DT)
     if duration is not None:
         d = d[:int(round(duration / TICK_DT))]
-    ctrl = make_controller('rti', dyn)
+    ctrl = make_controller('rti', dyn, mpc_config=mpc_config)
     res = simulate(ctrl, dyn, d)
     n = res.t.size if res.stopped_at is None else res.stopped_at
     pitch = np.abs(res.signals['pitch'][:n])
@@ -84,9 +86,10 @@ def run_case(body_file: str, profile: str, duration: Optional[float] = None) -> 
 
 
 def run_matrix(bodies: Sequence[str] = BODIES, profiles: Sequence[str] = PROFILES,
-               duration: Optional[float] = None) -> List[MatrixRow]:
+               duration: Optional[float] = None,
+               mpc_config: Optional[Path] = None) -> List[MatrixRow]:
     """:func:`run_case` of every body in every profile (bodies outermost)."""
-    return [run_case(b, p, duration) for b in bodies for p in profiles]
+    return [run_case(b, p, duration, mpc_config) for b in bodies for p in profiles]
 
 
 def markdown_table(rows: Sequence[MatrixRow], reference: str = BODIES[0]) -> str:
@@ -115,6 +118,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--bodies', nargs='+', default=list(BODIES), help='body files')
     p.add_argument('--profiles', nargs='+', default=list(PROFILES), help='profile names')
     p.add_argument('--duration', type=float, help='s, crop of every profile (default: whole)')
+    p.add_argument('--mpc-config', type=Path,
+                   help='MPC settings file (default: the shipped mpc.yaml)')
     p.add_argument('--out', type=Path, help='JSON of the rows')
     return p
 
@@ -130,10 +135,13 @@ def _run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         from headneck_common.user_input import UserInputError
         raise UserInputError(f'--duration: expected s > 0, got {args.duration}')
+    if args.mpc_config is not None:
+        from headneck_analysis.mpc_adapter import default_settings
+        default_settings(args.mpc_config)  # a bad file fails here, before any case runs
     rows = []
     for b in args.bodies:
         for p in args.profiles:
-            rows.append(run_case(b, p, args.duration))
+            rows.append(run_case(b, p, args.duration, args.mpc_config))
             print(f'{b} {p}: {asdict(rows[-1])}', file=sys.stderr, flush=True)
     print(markdown_table(rows))
     if args.out is not None:

@@ -46,6 +46,9 @@ def _parser() -> argparse.ArgumentParser:
                    help='also fit the neuromuscular timing (total delay, activation) with the '
                         'weights (--published: headneck_analysis.fit_timing; --trials: the '
                         'fit settings\' timing, on the timed linear loop)')
+    p.add_argument('--vestibular-delays', type=float, nargs='+', metavar='MS',
+                   help='with --published --timing: also try these delays of the sensed trunk '
+                        'motion (ms, whole ticks; default: the joint state\'s sensory delay)')
     p.add_argument('--no-global', action='store_true',
                    help='with --published: local least squares from the starts only')
     p.add_argument('--validate', type=Path, nargs='*', default=(), help='held-out trial CSVs')
@@ -72,6 +75,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
+    if args.vestibular_delays and not (args.published is not None and args.timing):
+        raise UserInputError('--vestibular-delays goes with --published and --timing')
     if args.published is not None:
         from headneck_analysis.fit_published import PublishedFitSettings, run
         from headneck_analysis.published import load_published
@@ -88,8 +93,10 @@ def _run(args: argparse.Namespace) -> int:
             return 0
         if args.timing:
             from headneck_analysis import fit_timing
+            settings = fit_timing.TimingFitSettings(
+                vestibular_delays=fit_timing.vestibular_grid(args.vestibular_delays))
             _, lines = fit_timing.run(readings, args.out, args.mpc_config, args.body,
-                                      quiet=args.quiet, confirm=not args.no_confirm)
+                                      settings, quiet=args.quiet, confirm=not args.no_confirm)
             print('\n'.join(lines))
             return 0
         _, lines = run(readings, args.out, args.mpc_config, args.body,

@@ -8,11 +8,13 @@ tau_act and the total delay tau_s + tau_m as further parameters.
 Identifiability: with the controller's efference copy only the total delay shapes the
 response (the command acting at tick j is planned from what was sensed at j - n_s - n_m;
 test_timed_loop.py shows it), so the fit searches the total over whole ticks and splits it
-with the motor delay fixed at ``TimingFitSettings.motor_delay``. Per total delay one bounded
-least-squares search over (log10 weights, tau_act) from each start; the best total wins.
+with the motor delay fixed at ``TimingFitSettings.motor_delay``. A delay of the trunk's sensed
+motion of its own (``vestibular_delays``, ``fit --vestibular-delays``) is a second total,
+tau_v + tau_m, tried with each. Per pair of delays one bounded least-squares search over
+(log10 weights, tau_act) from each start; the best pair wins.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 import time
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
@@ -34,6 +36,8 @@ class TimingFitSettings:
 
     Attributes:
         sensory_delays: s, the sensory delays tried (whole ticks; ours 5-25 ms).
+        vestibular_delays: s, the delays of the trunk's sensed motion tried with each (whole
+            ticks; 0: the sensory delay, the default and only value).
         motor_delay: s, the motor delay (fixed: only the total is identified; ours 10 ms,
             an electromechanical delay of neck muscles).
         activation: s, (lower, upper) bounds of tau_act (ours 10-40 ms).
@@ -44,6 +48,7 @@ class TimingFitSettings:
     """
 
     sensory_delays: Tuple[float, ...] = (0.005, 0.010, 0.015, 0.020, 0.025)
+    vestibular_delays: Tuple[float, ...] = (0.0,)
     motor_delay: float = 0.010
     activation: Tuple[float, float] = (0.010, 0.040)
     activation_starts: Tuple[float, ...] = (0.015, 0.030)
@@ -51,6 +56,24 @@ class TimingFitSettings:
     fit_weights: bool = True
     phase_weight: float = PublishedFitSettings.phase_weight
     max_nfev: int = 150
+
+
+def vestibular_grid(ms: Optional[Sequence[float]]) -> Tuple[float, ...]:
+    """The ``vestibular_delays`` (s) of :class:`TimingFitSettings` for ``fit
+    --vestibular-delays MS ...``: 0 (the joint state's delay) and each given one, checked
+    (whole ticks of 5 ms, 5-100 ms; UserInputError naming the option)."""
+    from headneck_common.conventions import TICK_DT
+    from headneck_common.user_input import UserInputError
+    from headneck_plant.neuromuscular import MAX_DELAY
+    out = [0.0]
+    for v in ms or ():
+        ticks = v * 1e-3 / TICK_DT
+        if not (math.isfinite(v) and 0.0 < v * 1e-3 <= MAX_DELAY
+                and abs(ticks - round(ticks)) < 1e-9):
+            raise UserInputError(f'--vestibular-delays: {v:g} ms: need whole ticks of '
+                                 f'{1e3 * TICK_DT:g} ms in (0, {1e3 * MAX_DELAY:g}] ms')
+        out.append(round(ticks) * TICK_DT)
+    return tuple(dict.fromkeys(out))
 
 
 @dataclass
@@ -104,8 +127,7 @@ class TimedObjective(PublishedObjective):
 
     def with_activation(self, tau_act: float) -> None:
         """Set tau_act (s) of the timing."""
-        t = self.timing
-        self.timing = NeuromuscularTiming(t.sensory_delay, t.motor_delay, float(tau_act))
+        self.timing = replace(self.timing, activation=float(tau_act))
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
         self.with_activation(theta[-1])
@@ -132,20 +154,23 @@ def fit_timing(readings: Sequence[PublishedFrf], model: LinearModel, horizon: in
     best: Optional[Tuple[float, np.ndarray, NeuromuscularTiming]] = None
     by_delay: Dict[str, float] = {}
     evaluations = 0
-    for tau_s in settings.sensory_delays:
-        timing = NeuromuscularTiming(tau_s, settings.motor_delay, settings.activation[0])
+    for tau_s, tau_v in [(s, v) for s in settings.sensory_delays
+                         for v in settings.vestibular_delays if abs(v - s) > 1e-12]:
+        timing = NeuromuscularTiming(tau_s, settings.motor_delay, settings.activation[0],
+                                     vestibular_delay=tau_v)
         obj = TimedObjective(readings, model, horizon, torque_reference,
                              settings.phase_weight, timing, fixed)
         obj.base = start
+        key = f'{1e3 * (tau_s + settings.motor_delay):.0f}' + (
+            f', vestibular {1e3 * tau_v:.0f}' if tau_v else '')
         for tau0 in settings.activation_starts:
             th0 = np.clip(np.r_[mid, tau0], lo + 1e-9, hi - 1e-9)
             res = optimize.least_squares(obj, th0, bounds=(lo, hi), diff_step=1e-3,
                                          max_nfev=settings.max_nfev)
-            key = f'{1e3 * (tau_s + settings.motor_delay):.0f}'
             by_delay[key] = min(by_delay.get(key, math.inf), float(res.cost))
             if best is None or res.cost < best[0]:
                 best = (float(res.cost), res.x.copy(),
-                        NeuromuscularTiming(tau_s, settings.motor_delay, float(res.x[-1])))
+                        replace(timing, activation=float(res.x[-1])))
         evaluations += obj.evaluations
         if progress is not None:
             progress(f'total delay {key} ms: cost {by_delay[key]:.4g}')
@@ -197,8 +222,8 @@ def run(readings: Sequence[PublishedFrf], out, mpc_config=None, body=None,
         if not quiet:
             print(f'fit: {line}', file=sys.stderr, flush=True)
 
-    say(f'{len(settings.sensory_delays)} total delays x {len(settings.activation_starts)} '
-        'starts (about 10 s each)')
+    say(f'{len(settings.sensory_delays)} total delays x {len(settings.vestibular_delays)} '
+        f'vestibular delays x {len(settings.activation_starts)} starts (about 3 s each)')
     res = fit_timing(readings, model, mpc.horizon, mpc.torque_reference,
                      weights_from_settings(mpc), settings, say)
     t = res.timing
@@ -206,7 +231,9 @@ def run(readings: Sequence[PublishedFrf], out, mpc_config=None, body=None,
              'neuromuscular timing (linearized loop, efference copy, bounds inactive)',
              f'timing: sensory delay {1e3 * t.sensory_delay:.0f} ms, motor delay '
              f'{1e3 * t.motor_delay:.0f} ms (fixed: only the total is identified), activation '
-             f'{1e3 * t.activation:.1f} ms',
+             f'{1e3 * t.activation:.1f} ms' + (
+                 f', trunk motion (vestibular) delay {1e3 * t.vestibular_delay:.0f} ms'
+                 if t.vestibular_delay else ''),
              f'cost {res.cost:.4g} (start weights without timing: {res.delay_free_cost:.4g}); '
              f'best cost per total delay (ms): {json.dumps(res.cost_by_delay)}',
              f'at the search bounds (not identified): {", ".join(res.at_bounds) or "none"}',

@@ -339,14 +339,15 @@ F_REPORT = (0.3, 1.0, 2.5, 8.0)
 
 
 def model_frf(freqs: Sequence[float], mpc_config: Optional[Path] = None,
-              body_path: Optional[Path] = None, weights: Optional[object] = None
-              ) -> Dict[str, np.ndarray]:
+              body_path: Optional[Path] = None, weights: Optional[object] = None,
+              timing: Optional[object] = None) -> Dict[str, np.ndarray]:
     """First-order (linearized, bounds inactive) FRF of the MPC of ``mpc_config`` (default the
     installed mpc.yaml: body, weights, dt, horizon, torque reference) closed around the plant,
     at ``freqs`` (Hz): each head signal of :data:`headneck_common.conventions.HEAD_SIGNALS`
     per m/s^2 of trunk x acceleration and each of :data:`ROLL_SIGNALS` per m/s^2 of trunk y
     acceleration (SI). ``body_path`` replaces the MPC settings' body (plant and prediction),
-    ``weights`` (an :class:`headneck_analysis.linearized.MpcWeights`) their weights.
+    ``weights`` (an :class:`headneck_analysis.linearized.MpcWeights`) their weights,
+    ``timing`` (a :class:`headneck_plant.neuromuscular.NeuromuscularTiming`) their timing.
 
     Raises:
         PublishedFrfError: the closed loop is unstable (no FRF).
@@ -364,7 +365,7 @@ def model_frf(freqs: Sequence[float], mpc_config: Optional[Path] = None,
     w = weights if weights is not None else weights_from_settings(settings)
     model = LinearModel(dyn, settings.dt, settings.substeps)
     return head_frf(model, roll_rows(dyn), w, settings.horizon, settings.torque_reference,
-                    freqs, settings.timing)
+                    freqs, settings.timing if timing is None else timing)
 
 
 def roll_rows(dynamics: Any) -> np.ndarray:

@@ -59,7 +59,7 @@ from headneck_analysis.published import (
     comparison_rows, F_REPORT, load_published, model_frf, PublishedFrf, PublishedFrfError)
 from headneck_analysis.published_compare import comparison_section, reading_frequencies
 from headneck_analysis.report_reference import (  # noqa: F401 (offline_reference re-exported)
-    kept_up, MIN_OFFLINE_VAF, offline_reference, recorded_mpc_settings)
+    bag_timing_mismatch, kept_up, MIN_OFFLINE_VAF, offline_reference, recorded_mpc_settings)
 from headneck_common.conventions import HEAD_UNITS
 from headneck_common.user_input import one_line, run_cli, UserInputError
 from perturbation_player.signals import ProfileError
@@ -226,10 +226,12 @@ def published_report(published: Sequence[PublishedFrf], out: Path,
                      weights: Optional[Path] = None) -> Path:
     """``published.png`` and ``published.md`` in ``out``: the linearized FRF of the MPC of
     config/mpc.yaml with each body of ``bodies`` (None: the MPC settings' body; ``weights``
-    YAML overrides the weights) against the readings, gain and phase of every head signal in
-    one figure; the table gives gains and phases at :data:`F_REPORT` (readings interpolated,
-    log-log). A body whose closed loop is unstable is listed as such (no curve)."""
+    YAML overrides the weights and its ``timing:`` section, if any, the timing) against the
+    readings, gain and phase of every head signal in one figure; the table gives gains and
+    phases at :data:`F_REPORT` (readings interpolated, log-log). A body whose closed loop is
+    unstable is listed as such (no curve)."""
     from headneck_analysis.mpc_adapter import load_weights_yaml
+    from headneck_plant.neuromuscular import timing_section
     signals = ('pitch', 'pitch_rate', 'x_rh', 'v_rh')
     f4, fr = np.asarray(F_REPORT), reading_frequencies(published)
     models = []          # (label, FRF on the grid, at f4 and at fr (or None), why unstable)
@@ -237,12 +239,13 @@ def published_report(published: Sequence[PublishedFrf], out: Path,
         body, own = _body_and_weights(entry)
         wfile = own or weights
         w = load_weights_yaml(wfile) if wfile is not None else None
+        timing = timing_section(wfile) if wfile is not None else None
         label = Path(body).stem if body is not None else 'default body'
         if own is not None:
             label += f' ({Path(own).stem})'
         try:
             both = model_frf(np.concatenate([PUBLISHED_GRID, f4, fr]), body_path=body,
-                             weights=w)
+                             weights=w, timing=timing)
         except PublishedFrfError as exc:
             models.append((label, None, None, None, one_line(exc)))
             continue
@@ -393,6 +396,9 @@ def bag_report(bag_path: Path, out: Path, experiment: Optional[Path] = None,
             mpc_config = recorded_mpc_settings(bag_path)
         ref, model = offline_reference(bag, mpc_config), bag
         ref_label = 'offline simulation'
+        mismatch = bag_timing_mismatch(bag_path, mpc_config)
+        if mismatch is not None:
+            notes.append(f'**Timing differs**: {mismatch}.')
         notes.append('Reference: the offline simulation of the recorded perturbation (RTI '
                      f'MPC of {"mpc.yaml" if mpc_config is None else mpc_config}, plant from '
                      'rest); lockstep trials match it to round-off.')

@@ -45,6 +45,50 @@ def recorded_mpc_settings(bag_path: Path) -> Optional[Path]:
     return Path(found) if found and Path(found).is_file() else None
 
 
+PLANT_TIMING_KEYS = ('motor_delay', 'activation', 'deactivation')
+"""The timing fields the plant's diagnostics record (as ``<field>_s``)."""
+
+
+def recorded_plant_timing(bag_path: Path) -> Optional[Dict[str, float]]:
+    """The plant's motor delay, activation and deactivation (s) as its last diagnostics in the
+    bag give them, or None if they are not recorded."""
+    from headneck_common.bag_reader import read_decoded
+    found: Optional[Dict[str, float]] = None
+    for _, _, msg in read_decoded(bag_path, ['/diagnostics']):
+        for status in msg.status:       # only the plant's status has these keys
+            values = {kv.key: kv.value for kv in status.values}
+            try:
+                found = {k: float(values[f'{k}_s']) for k in PLANT_TIMING_KEYS}
+            except (KeyError, ValueError):
+                continue
+    return found
+
+
+def timing_mismatch(plant: Optional[Dict[str, float]], mpc_timing) -> Optional[str]:
+    """None if the plant's recorded timing (:func:`recorded_plant_timing`) is the MPC
+    settings' ``timing`` (a :class:`headneck_plant.neuromuscular.NeuromuscularTiming`) or is
+    not recorded, else the difference in one line: the MPC then predicts muscles the plant does
+    not have, and the offline reference (whose plant takes the MPC's timing) is not the
+    trial's loop."""
+    if plant is None:
+        return None
+    mpc = mpc_timing.as_dict()
+    diff = [f'{k} {plant[k] * 1e3:g} ms vs {mpc[k] * 1e3:g} ms' for k in PLANT_TIMING_KEYS
+            if abs(plant[k] - mpc[k]) > 1e-9]
+    if not diff:
+        return None
+    return ('the plant ran other neuromuscular timing than the MPC settings (plant vs MPC: '
+            + ', '.join(diff) + '): give both the same file (launch_trial --mpc-config, or the '
+            "plant's timing_file)")
+
+
+def bag_timing_mismatch(bag_path: Path, mpc_config: Optional[Path] = None) -> Optional[str]:
+    """:func:`timing_mismatch` of the bag's plant and the MPC settings file (default
+    mpc.yaml) of its offline reference."""
+    from headneck_analysis.mpc_adapter import default_settings
+    return timing_mismatch(recorded_plant_timing(bag_path), default_settings(mpc_config).timing)
+
+
 def kept_up(vaf: Dict[str, float]) -> Optional[str]:
     """None if head pitch and X_RH follow the offline loop (VAF >= MIN_OFFLINE_VAF %), else
     why not: the trial did not run as the model would (deadline misses, a late perturbation),

@@ -5,8 +5,9 @@ plant step (as :func:`headneck_analysis.linear_loop.closed_loop` at first order)
 timing of :class:`headneck_plant.neuromuscular.NeuromuscularTiming` (n_s, n_m whole ticks,
 alpha of the activation; the linear loop uses alpha_act for rising and falling torque alike):
 
-1. **Sensed**: at tick k the controller has the plant state and the trunk perturbation of
-   tick k - n_s (x_s, d_s) and nothing later.
+1. **Sensed**: at tick k the controller has the joint state of tick k - n_s and the trunk's
+   motion (trunk state and perturbation) of tick k - n_v (x_s, d_s; n_v = n_s unless the
+   timing's ``vestibular_delay`` is set) and nothing later.
 2. **Efference copy**: it knows its own past commands c_{k-L} .. c_{k-1} (L = n_s + n_m) and
    the activation they produce (its copy of a_{k-n_s-1}, exact in a deterministic model).
 3. **Prediction**: from x_s it integrates the MPC's joint model over the L ticks from k - n_s
@@ -24,11 +25,12 @@ is linear), so the matrices and the recursion cannot disagree. Zero timing retur
 
 Closed-loop state (deviations from upright rest, trunk position/velocity dropped as in
 closed_loop): [x (18), a_{k-1} .. a_{k-1-n_s} (6 (n_s+1), with activation), c_{k-1} ..
-c_{k-L} (6 L), x_{k-1} .. x_{k-n_s} (24 n_s), d_{k-1} .. d_{k-n_s} (6 n_s)]; input [d_k (6),
+c_{k-L} (6 L), x_{k-1} .. x_{k-n_h} (24 n_h), d_{k-1} .. d_{k-n_h} (6 n_h)], n_h = max(n_s,
+n_v); input [d_k (6),
 1]; outputs [HEAD_SIGNALS (4), applied torque deviation a_k (6)] as closed_loop's.
 """
 
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 
@@ -66,8 +68,10 @@ def lq_gain_activation(model: LinearModel, weights: MpcWeights, horizon: int, al
 class _Layout:
     """Index blocks of the closed-loop state (module docstring)."""
 
-    def __init__(self, n_s: int, n_m: int, act: bool) -> None:
+    def __init__(self, n_s: int, n_m: int, act: bool, n_v: Optional[int] = None) -> None:
         self.n_s, self.n_m, self.act = n_s, n_m, act
+        self.n_v = n_s if n_v is None else n_v
+        self.n_h = max(n_s, self.n_v)
         self.L = n_s + n_m
         i = 0
 
@@ -80,8 +84,8 @@ class _Layout:
         self.x = block(N_STATE)
         self.a = [block(N_Q) for _ in range(n_s + 1)] if act else []
         self.c = [block(N_Q) for _ in range(self.L)]
-        self.xh = [block(N_STATE) for _ in range(n_s)]
-        self.dh = [block(N_PERTURBATION) for _ in range(n_s)]
+        self.xh = [block(N_STATE) for _ in range(self.n_h)]
+        self.dh = [block(N_PERTURBATION) for _ in range(self.n_h)]
         self.size = i
 
 
@@ -93,9 +97,10 @@ def _tick(model: LinearModel, lay: _Layout, alpha: float, k0: np.ndarray,
     d, one = u[:N_PERTURBATION], u[N_PERTURBATION:]
     nj = N_JOINT_STATE
     x = s[lay.x]
-    # 1. sensed sample
-    xs = s[lay.xh[-1]] if lay.n_s else x
-    ds = s[lay.dh[-1]] if lay.n_s else d
+    # 1. sensed sample: joint state of k - n_s, trunk motion of k - n_v
+    xv = s[lay.xh[lay.n_v - 1]] if lay.n_v else x
+    xs = np.vstack([(s[lay.xh[lay.n_s - 1]] if lay.n_s else x)[:nj], xv[nj:]])
+    ds = s[lay.dh[lay.n_v - 1]] if lay.n_v else d
     db = model.cbx @ xs + model.cbd @ ds
     cmds = [s[b] for b in lay.c]               # c_{k-1}, ..., c_{k-L}
 
@@ -133,9 +138,9 @@ def _tick(model: LinearModel, lay: _Layout, alpha: float, k0: np.ndarray,
         nxt[lay.c[0]] = c_k
         for i in range(1, lay.L):
             nxt[lay.c[i]] = s[lay.c[i - 1]]
-    if lay.n_s:
+    if lay.n_h:
         nxt[lay.xh[0]], nxt[lay.dh[0]] = x, d
-        for i in range(1, lay.n_s):
+        for i in range(1, lay.n_h):
             nxt[lay.xh[i]], nxt[lay.dh[i]] = s[lay.xh[i - 1]], s[lay.dh[i - 1]]
     return nxt, y
 
@@ -160,7 +165,7 @@ def timed_closed_loop(model: LinearModel, weights: MpcWeights, horizon: int,
     k0 = u_ref - model.u_gravity
     k, kb, k1 = lq_gain(model, weights, horizon, u_ref)
     gain = (lq_gain_activation(model, weights, horizon, alpha, u_ref),) if act else (k, kb, k1)
-    lay = _Layout(n_s, n_m, act)
+    lay = _Layout(n_s, n_m, act, timing.vestibular_ticks(model.dt))
     n_in = N_PERTURBATION + 1
     a_full, y_s = _tick(model, lay, alpha, k0, gain, np.eye(lay.size),
                         np.zeros((n_in, lay.size)))

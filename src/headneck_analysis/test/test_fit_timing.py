@@ -87,18 +87,74 @@ def test_run_writes_weights_with_their_timing_that_the_mpc_loads(tmp_path):
     assert timing.activation == pytest.approx(res.timing.activation, abs=1e-6)
 
 
-def test_shipped_timed_fit_runs_in_the_nonlinear_loop_as_fitted():
+def test_recovers_a_vestibular_delay_of_its_own(model):
+    truth = NeuromuscularTiming(sensory_delay=0.015, motor_delay=0.01, activation=0.02,
+                                vestibular_delay=0.005)
+    settings = TimingFitSettings(sensory_delays=(0.005, 0.015), activation_starts=(0.02,),
+                                 vestibular_delays=(0.0, 0.005), fit_weights=False, max_nfev=30)
+    res = fit_timing(_readings(model, truth), model, 25, 'gravity', default_weights(), settings)
+    assert (res.timing.sensory_delay, res.timing.vestibular_delay) == pytest.approx(
+        (0.015, 0.005))
+    assert res.cost < 1e-8 and res.cost == min(res.cost_by_delay.values())
+    # the same joint-state delay without a vestibular one of its own cannot reach them; 5 ms
+    # with 5 ms is one delay (tried once)
+    assert res.cost_by_delay['25'] > 100 * res.cost
+    assert sorted(res.cost_by_delay) == ['15', '25', '25, vestibular 5']
+
+
+def test_vestibular_grid_takes_whole_ticks_only():
+    from headneck_analysis.fit_timing import vestibular_grid
+    from headneck_common.user_input import UserInputError
+    assert vestibular_grid(None) == (0.0,)
+    assert vestibular_grid([5, 10.0, 5]) == pytest.approx((0.0, 0.005, 0.01))
+    for bad in (7, 0, -5, 150, float('nan')):
+        with pytest.raises(UserInputError, match='--vestibular-delays'):
+            vestibular_grid([bad])
+
+
+def test_fit_refuses_vestibular_delays_without_a_timed_published_fit(tmp_path, capsys):
+    from headneck_analysis.fit_cli import main
+    assert main(['--published', 'B8EC', '--vestibular-delays', '5',
+                 '--out', str(tmp_path / 'w.yaml')]) == 2
+    assert 'goes with --published and --timing' in capsys.readouterr().err
+    assert not (tmp_path / 'w.yaml').exists()
+
+
+def test_published_report_takes_the_timing_of_the_weights_file(tmp_path):
+    # report --published --weights FILE: a timing: section in FILE is the model's timing
+    from headneck_analysis.published import load_published
+    from headneck_analysis.report import published_report
+    from headneck_common.resources import config_path
+    timed = config_path('mpc_b8ec_vestibular_fit.yaml', 'headneck_mpc')
+    untimed = tmp_path / 'untimed.yaml'
+    untimed.write_text(timed.read_text().split('\ntiming:')[0] + '\n')   # its weights only
+    readings = load_published('B8EC')
+
+    def ratio_at_8hz(weights):
+        text = published_report(readings, tmp_path / weights.stem, weights=weights).read_text()
+        row = [r for r in text.splitlines() if '| head pitch' in r and '| 7.95 |' in r][0]
+        return float(row.split('|')[7])
+
+    assert ratio_at_8hz(timed) == pytest.approx(1.04, abs=0.01)    # the fit's own table
+    assert abs(ratio_at_8hz(untimed) - 1.04) > 0.1
+
+
+def test_shipped_timed_fits_run_in_the_nonlinear_loop_as_fitted():
     # config/mpc_b8ec_timing_fit.yaml (fit --published B8EC --timing) in the offline loop of
     # the stack (nonlinear RTI MPC with timing, nonlinear plant with its motor path) through
     # the B8 multisine: its FRF against the linear timed loop the fit used, at all 155 lines.
     # Measured: |gain ratio - 1| <= 0.023, |phase| <= 1.1 deg (the 0.8 m/s^2 rms multisine
-    # is not small-signal); limits 0.05 and 3 deg (ours).
-    import re
+    # is not small-signal); limits 0.05 and 3 deg (ours). The vestibular fit (the trunk's
+    # motion sensed 10 ms sooner than the joint state): 0.025 and 1.2 deg.
     from headneck_analysis.published import load_published
     from headneck_analysis.timing_confirm import confirm
     from headneck_common.resources import config_path
-    lines = confirm(config_path('mpc_b8ec_timing_fit.yaml', 'headneck_mpc'),
-                    load_published('B8EC'))
+    for name in ('mpc_b8ec_timing_fit.yaml', 'mpc_b8ec_vestibular_fit.yaml'):
+        _check_confirmation(confirm(config_path(name, 'headneck_mpc'), load_published('B8EC')))
+
+
+def _check_confirmation(lines):
+    import re
     m = re.search(r'\|gain ratio - 1\| <= ([0-9.]+), \|phase difference\| <= ([0-9.]+) deg',
                   lines[0])
     assert m, lines

@@ -35,3 +35,20 @@ def test_the_settings_file_of_the_mpc_diagnostics(tmp_path):
     assert recorded_mpc_settings(_bag(tmp_path / 'old', [('status', 'ok')])) is None
     gone = _bag(tmp_path / 'gone', [('settings_file', str(tmp_path / 'deleted.yaml'))])
     assert recorded_mpc_settings(gone) is None
+
+
+def test_a_plant_timing_other_than_the_mpc_settings_is_named(tmp_path):
+    from headneck_analysis.report_reference import bag_timing_mismatch, recorded_plant_timing
+    timed = tmp_path / 'timed.yaml'
+    timed.write_text('mpc: {}\ntiming: {motor_delay: 0.01, activation: 0.04}\n')
+    plant = [('motor_delay_s', '0.0'), ('activation_s', '0.0'), ('deactivation_s', '0.0')]
+    bag = _bag(tmp_path / 'bag', plant)
+    assert recorded_plant_timing(bag) == {'motor_delay': 0.0, 'activation': 0.0,
+                                          'deactivation': 0.0}
+    text = bag_timing_mismatch(bag, timed)
+    assert 'motor_delay 0 ms vs 10 ms' in text and 'activation 0 ms vs 40 ms' in text
+    assert 'deactivation' not in text
+    same = _bag(tmp_path / 'same', [('motor_delay_s', '0.01'), ('activation_s', '0.04'),
+                                    ('deactivation_s', '0.0')])
+    assert bag_timing_mismatch(same, timed) is None
+    assert bag_timing_mismatch(_bag(tmp_path / 'old', [('status', 'ok')]), timed) is None

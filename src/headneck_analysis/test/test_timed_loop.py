@@ -29,6 +29,7 @@ def _reference(model, weights, timing, d):
     MotorPath, the controller's own MotorPath as its efference copy, deques of the sensed
     samples (deviations from upright rest, gravity torque reference)."""
     n_s, n_m = timing.ticks(model.dt)
+    n_v = timing.vestibular_ticks(model.dt)
     alpha = timing.alphas(model.dt)[0]
     act = alpha < 1.0
     ug = model.u_gravity
@@ -44,9 +45,14 @@ def _reference(model, weights, timing, d):
     out = []
     for kk in range(d.shape[0]):
         sensed.append((x.copy(), d[kk].copy()))
-        if len(sensed) > n_s + 1:
+        if len(sensed) > max(n_s, n_v) + 1:
             sensed.popleft()
-        xs, ds = sensed[0] if len(sensed) == n_s + 1 else (np.zeros(24), np.zeros(6))
+
+        def at(j):                              # the sample of tick kk - j (rest before 0)
+            return sensed[-1 - j] if len(sensed) > j else (np.zeros(24), np.zeros(6))
+
+        xv, ds = at(n_v)
+        xs = np.concatenate([at(n_s)[0][:N_JOINT_STATE], xv[N_JOINT_STATE:]])
         db = model.cbx @ xs + model.cbd @ ds
         xj = xs[:N_JOINT_STATE].copy()
         j0 = kk - n_s
@@ -72,6 +78,10 @@ def _reference(model, weights, timing, d):
     NeuromuscularTiming(motor_delay=0.015),
     NeuromuscularTiming(sensory_delay=0.01, motor_delay=0.005, activation=0.015),
     NeuromuscularTiming(activation=0.02),
+    NeuromuscularTiming(sensory_delay=0.01, motor_delay=0.005, activation=0.015,
+                        vestibular_delay=0.02),
+    NeuromuscularTiming(sensory_delay=0.015, vestibular_delay=0.005),
+    NeuromuscularTiming(vestibular_delay=0.01),
 ])
 def test_matches_tick_by_tick_reference(model, timing):
     rng = np.random.default_rng(3)
@@ -111,9 +121,18 @@ def test_only_the_total_delay_shapes_the_response(model):
     c = timed_closed_loop(model, w, 25, NeuromuscularTiming(0.01, 0.0)).frf(FREQS)
     np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-12)
     assert np.max(np.abs(a[:, 2] - c[:, 2]) / np.abs(c[:, 2])) > 1e-2
+    # a vestibular delay of its own is not part of that total: it changes the response
+    v = timed_closed_loop(model, w, 25, NeuromuscularTiming(0.015, 0.005, vestibular_delay=0.03)
+                          ).frf(FREQS)
+    assert np.max(np.abs(v[:, 2] - a[:, 2]) / np.abs(a[:, 2])) > 1e-2
 
 
-def test_nonlinear_timed_mpc_matches_the_linear_timed_loop():
+@pytest.mark.parametrize('timing', [
+    NeuromuscularTiming(sensory_delay=0.01, motor_delay=0.005, activation=0.015),
+    NeuromuscularTiming(sensory_delay=0.005, motor_delay=0.005, activation=0.015,
+                        vestibular_delay=0.015),
+], ids=['one_sensory_delay', 'vestibular_delay'])
+def test_nonlinear_timed_mpc_matches_the_linear_timed_loop(timing):
     # The nonlinear RTI MPC with timing (headneck_mpc.timed: delayed senses, efference-copy
     # prediction through the joint model, activation states in the OCP) on the nonlinear
     # plant with its motor path, against this linear loop, at a small perturbation (bounds
@@ -126,7 +145,6 @@ def test_nonlinear_timed_mpc_matches_the_linear_timed_loop():
     from headneck_common.conventions import HEAD_SIGNALS
     from headneck_mpc.ocp import MpcSettings
     from headneck_mpc.timed import TimedController
-    timing = NeuromuscularTiming(sensory_delay=0.01, motor_delay=0.005, activation=0.015)
     settings = MpcSettings(feedback_budget_ms=float('inf'), timing=timing)
     dyn = Dynamics(load_body(default_body_path()))
     ctrl = TimedController(settings, dyn, compiled=False)

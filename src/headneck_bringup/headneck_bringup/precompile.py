@@ -32,12 +32,13 @@ def _say(text: str) -> None:
 
 
 def _mpc() -> None:
-    """The MPC node's controller with config/mpc.yaml (mode rti)."""
+    """The MPC node's controller with config/mpc.yaml (mode rti; with its timing section the
+    timed OCP and the efference-copy prediction)."""
     from headneck_common.resources import config_path
     from headneck_mpc.ocp import load_mpc_settings, prediction_dynamics
-    from headneck_mpc.solver import RtiController
+    from headneck_mpc.timed import make_rti
     settings = load_mpc_settings(str(config_path('mpc.yaml', 'headneck_mpc')))
-    RtiController(settings, prediction_dynamics(settings))
+    make_rti(settings, prediction_dynamics(settings))
 
 
 def _plant() -> None:

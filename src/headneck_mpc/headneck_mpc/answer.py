@@ -228,6 +228,13 @@ class AnswerPlanner:
             return None   # wait for a perturbation (the older states are dropped then)
         return Answer(newest, self._state(newest), d)
 
+    def ticks_since_answer(self, stamp: int) -> int:
+        """Ticks from the last answered state to ``stamp`` (ns), 1 before the first answer:
+        what :meth:`headneck_mpc.timed.TimedController.make_step` takes as ``ticks``."""
+        if self.last is None:
+            return 1
+        return max(1, (int(stamp) - self.last[0]) // self.settings.dt_ns)
+
     def answered(self, stamp: int, tau: np.ndarray) -> None:
         """The state ``stamp`` has been answered with ``tau`` (a solve of :meth:`take`)."""
         if not self.settings.lockstep:

@@ -56,7 +56,7 @@ from headneck_mpc.mpc_parameters import (
     check_parameters, check_policy_steps, PARAMETERS, TOPICS)
 from headneck_mpc.ocp import load_mpc_settings, MpcConfigError, prediction_dynamics
 from headneck_mpc.qp_codegen import SolverBuildError
-from headneck_mpc.timed import make_rti
+from headneck_mpc.timed import make_rti, TimedController
 
 NODE_NAME = 'headneck_mpc'
 EXIT_FAILED = 1
@@ -108,6 +108,9 @@ class MpcNode(Node):
             self.controller = make_rti(self.settings, dynamics)
         else:
             self.controller = ConvergedController(self.settings, dynamics)
+        self._timed = isinstance(self.controller, TimedController)
+        self._plan_offset_ns = self.controller.plan_offset_ticks * self.dt_ns if self._timed else 0
+        """The plan starts n_m ticks after the state answered (the motor delay)."""
         self.preparation = (PreparationThread(self.controller.prepare)
                             if self.prepare_thread and self.mode == 'rti' else None)
         """The preparation thread (None: inline, or mode converged, which prepares nothing)."""
@@ -293,7 +296,11 @@ class MpcNode(Node):
         stamp = answer.stamp
         if not self._wait_prepared():
             return
-        tau = self.controller.make_step(answer.x, answer.d)
+        if self._timed:      # its senses and efference copy cover the ticks not answered
+            tau = self.controller.make_step(answer.x, answer.d,
+                                            ticks=self.planner.ticks_since_answer(stamp))
+        else:
+            tau = self.controller.make_step(answer.x, answer.d)
         self.pub_cmd.publish(command_bytes(stamp, tau))
         self.planner.answered(stamp, tau)
         # read before the next preparation starts (it rewrites the trajectory); copies
@@ -313,7 +320,7 @@ class MpcNode(Node):
         if solved is not None:
             self._publish_policy(solved, policy)
         if self.pub_pred is not None:
-            self.pub_pred.publish(prediction_message(stamp, self.dt_ns,
+            self.pub_pred.publish(prediction_message(stamp + self._plan_offset_ns, self.dt_ns,
                                                      self.controller.last_solution))
         if self.diag.activity(self.steady.now().nanoseconds):
             self._on_diagnostics()

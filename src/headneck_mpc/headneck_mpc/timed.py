@@ -3,9 +3,13 @@
 :class:`TimedController` has the ``make_step`` API of :class:`headneck_mpc.solver.
 RtiController` and wraps one whose OCP models the muscles (``settings.timing``,
 :mod:`headneck_plant.neuromuscular`; n_s, n_m the sensory and motor delays in ticks, alpha the
-activation factor per tick). At tick k, given the plant state x_k and perturbation d_k:
+activation factor per tick: in the efference copy alpha_act on a joint whose command exceeds
+its torque in magnitude, alpha_deact otherwise, as the plant's motor path). At tick k, given
+the plant state x_k and perturbation d_k:
 
-1. **Senses**: it uses x_{k-n_s} and d_{k-n_s} (before the start: x_0, d_0, a body at rest).
+1. **Senses**: it uses the joint state of x_{k-n_s} and the trunk's motion (the trunk state of
+   x_{k-n_v} and d_{k-n_v}; n_v = n_s unless ``timing.vestibular_delay`` is set) (before the
+   start: x_0, d_0, a body at rest).
 2. **Efference copy**: it predicts the joint state forward over the n_s + n_m ticks until its
    new command can act, with the commands it has sent (c_{k-n_s-n_m} .. c_{k-1}, which reach
    the muscles at ticks k-n_s .. k+n_m-1) through its own activation model
@@ -16,18 +20,22 @@ activation factor per tick). At tick k, given the plant state x_k and perturbati
    the first control is the command c_k, which the plant's motor path applies from tick
    k + n_m on.
 
-Every call is taken as the next tick: a real-time MPC node that drops states (it answers the
-newest, ``states_dropped``) makes the senses and the efference copy lag by the dropped ticks
-until they are n_s + n_m calls old (the activation model's error then decays with tau_act).
-The prediction message of the MPC node (``publish_prediction``) labels the predicted states
-from the state's own stamp, n_m ticks before they are predicted for.
+A call may come ``ticks`` > 1 ticks after the previous one (a real-time MPC node that dropped
+states answers the newest, ``states_dropped``): the senses of the ticks between are the
+linear interpolation of the two states and perturbations it has, and the efference copy holds
+the previous command over them, the torque the plant's motor path applies for a tick that
+got no command under its hold and its ``receding`` policy law (zero gains: the first planned
+command, which is the command sent). The plan (:attr:`last_solution`) starts at tick
+k + n_m (:attr:`plan_offset_ticks`); the MPC node stamps its prediction message with it.
 
 The efference copy starts full of the first command and the activation model at it, as the
 plant's motor path does (:class:`headneck_plant.neuromuscular.MotorPath` with ``initial``
 None): both describe a person already holding the first command's torque. The first tick
-solves from the activation u_ref (the gravity torque reference) without prediction. The
-controller models the activation time constant only; a plant with a slower deactivation
-(``timing.deactivation``) differs from its model while the torque falls.
+solves from the activation u_ref (the gravity torque reference) without prediction. A slower
+deactivation (``timing.deactivation``) is in the efference copy (the torque the plant applies
+is predicted with it); the OCP plans with tau_act for rising and falling torque alike: with
+each joint's branch in the RTI QP (the branch depends on the command the QP chooses) the
+loop diverged (docs/science.md, "Neuromuscular timing").
 
 Its :meth:`policy` has zero gains: the plan's feedback acts on the controller's own predicted
 state, which the plant does not have; a plant that misses a command applies the plan's
@@ -47,6 +55,7 @@ from headneck_common.conventions import STATE_RPY_BASE
 from headneck_plant.codegen import compile_functions, DEFAULT_CFLAGS, load_compiled
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.integrator import rk4
+from headneck_plant.neuromuscular import activation_step
 from headneck_mpc.controller_stats import ControllerStats, Policy
 from headneck_mpc.ocp import MpcConfigError, MpcSettings
 from headneck_mpc.qp_codegen import Buffered
@@ -73,7 +82,9 @@ class TimedController:
         self.inner = RtiController(settings, dynamics, compiled)
         self.dynamics = dynamics
         self.n_s, self.n_m = settings.timing.ticks(settings.dt)
-        self.alpha = settings.timing.alphas(settings.dt)[0]
+        self.n_v = settings.timing.vestibular_ticks(settings.dt)
+        self.alphas = settings.timing.alphas(settings.dt)
+        """(alpha_act, alpha_deact): the activation factors per tick, as the plant's."""
         n = self.n_s + self.n_m
         self._predict: Optional[Buffered] = None
         self._sent_flat = np.zeros(N_Q * n)
@@ -85,11 +96,15 @@ class TimedController:
                 predict = load_compiled(compile_functions('headneck_mpc_predict', [predict],
                                                           DEFAULT_CFLAGS), predict.name())
             self._predict = Buffered(predict, {3: self._sent_flat})
-            self._predict.args[4][:] = self.alpha
+            self._predict.args[4][:] = self.alphas
         self._n_act = self.inner.problem.n_act
         self._x_in = np.zeros(N_STATE + self._n_act)
-        self._xs_ring = np.zeros((self.n_s + 1, N_STATE))
-        self._ds_ring = np.zeros((self.n_s + 1, N_PERTURBATION))
+        self._ring = max(self.n_s, self.n_v) + 1
+        self._xs_ring = np.zeros((self._ring, N_STATE))
+        self._ds_ring = np.zeros((self._ring, N_PERTURBATION))
+        self._xs = np.zeros(N_STATE)
+        """The sensed state: joint part of tick k - n_s, trunk part of tick k - n_v."""
+        self._zero_gains: Optional[Tuple[np.ndarray, np.ndarray]] = None
         self.reset()
 
     # -- the RtiController API --------------------------------------------------------------
@@ -114,6 +129,11 @@ class TimedController:
         self.inner.last_solution = value
 
     @property
+    def plan_offset_ticks(self) -> int:
+        """n_m: the plan's first state is predicted for tick k + n_m, when c_k acts."""
+        return self.n_m
+
+    @property
     def activation_estimate(self) -> Optional[np.ndarray]:
         """The activation model's torque (6, N m) of tick k - n_s after the step of tick k:
         what the plant's motor path applied then if every command reached it and it has no
@@ -131,17 +151,22 @@ class TimedController:
         self._activation: Optional[np.ndarray] = None
         """The activation model's a_{k-n_s-1} (N m): the torque of the tick before the
         sensed one; None before the first command."""
+        self._last_sent = np.zeros(N_Q)
+        """The last command sent (N m)."""
 
     def prepare(self) -> None:
         """The inner controller's preparation phase."""
         self.inner.prepare()
 
     def make_step(self, x: np.ndarray, d: np.ndarray,
-                  d_preview: Optional[np.ndarray] = None) -> np.ndarray:
-        """The command c_k (6, N m) for the plant state x_k (24) and perturbation d_k (6);
+                  d_preview: Optional[np.ndarray] = None, ticks: int = 1) -> np.ndarray:
+        """The command c_k (6, N m) for the plant state x_k (24) and perturbation d_k (6),
+        ``ticks`` ticks after the previous call (1: the next tick; ignored on the first);
         see the module docstring. A perturbation preview is refused: a delayed sense of the
         trunk and a preview of its future contradict each other.
         """
+        if isinstance(ticks, bool) or not isinstance(ticks, (int, np.integer)) or ticks < 1:
+            raise ValueError(f'ticks: expected an integer >= 1, got {ticks!r}')
         if d_preview is not None:
             raise ValueError('d_preview: not with neuromuscular timing (the controller '
                              'senses the trunk motion late)')
@@ -154,16 +179,22 @@ class TimedController:
                                  f'{x.size} and {d.size}')
         if not math.isfinite(float(np.add.reduce(x)) + float(np.add.reduce(d))):
             raise ValueError('x/d: non-finite value')     # never into the senses
-        ring = self.n_s + 1
+        ring = self._ring
         if self._ring_pos < 0:                 # before the start: at rest as at tick 0
             self._xs_ring[:] = x
             self._ds_ring[:] = d
             self._ring_pos = 0
         else:
+            if ticks > 1:
+                self._fill_gap(x, d, int(ticks))
             self._xs_ring[self._ring_pos] = x
             self._ds_ring[self._ring_pos] = d
             self._ring_pos = (self._ring_pos + 1) % ring
-        xs, ds = self._xs_ring[self._ring_pos], self._ds_ring[self._ring_pos]   # k - n_s
+        i_s = (self._ring_pos - 1 - self.n_s) % ring        # tick k - n_s
+        i_v = (self._ring_pos - 1 - self.n_v) % ring        # tick k - n_v
+        xs, ds = self._xs, self._ds_ring[i_v]
+        xs[:N_JOINT_STATE] = self._xs_ring[i_s, :N_JOINT_STATE]
+        xs[N_JOINT_STATE:] = self._xs_ring[i_v, N_JOINT_STATE:]
         x_in = self._x_in
         x_in[:N_STATE] = xs
         if self._activation is None:
@@ -184,9 +215,35 @@ class TimedController:
         self._remember(command)
         return command
 
+    def _fill_gap(self, x: np.ndarray, d: np.ndarray, ticks: int) -> None:
+        """The ticks - 1 ticks without a call (module docstring): interpolated senses, the
+        previous command held in the efference copy and the activation model."""
+        ring = self._ring
+        newest = (self._ring_pos - 1) % ring
+        x0, d0 = self._xs_ring[newest].copy(), self._ds_ring[newest].copy()
+        for j in range(max(1, ticks - ring), ticks):   # older ones leave the ring unread
+            w = j / ticks
+            self._xs_ring[self._ring_pos] = x0 + w * (x - x0)
+            self._ds_ring[self._ring_pos] = d0 + w * (d - d0)
+            self._ring_pos = (self._ring_pos + 1) % ring
+        if self._activation is None:
+            return
+        previous = self._last_sent
+        for _ in range(min(ticks - 1, len(self._sent) + self._settle_ticks())):
+            self._remember(previous)
+
+    def _settle_ticks(self) -> int:
+        """Ticks after which the activation model is within 1e-12 of a held command (its
+        error falls by 1 - alpha per tick)."""
+        alpha = min(self.alphas)
+        if alpha >= 1.0:
+            return 1
+        return int(math.ceil(math.log(1e-12) / math.log(1.0 - alpha)))
+
     def _remember(self, command: np.ndarray) -> None:
         """The efference copy of c_k; the activation model advances one tick."""
         sent = self._sent
+        self._last_sent = command.copy()
         if self._activation is None:
             self._activation = command.copy()
             sent[:] = command
@@ -197,12 +254,7 @@ class TimedController:
             oldest = sent[0].copy()
             sent[:-1] = sent[1:]
             sent[-1] = command
-        self._activation = self._activate(self._activation, oldest)
-
-    def _activate(self, a: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """One tick of the activation model from a toward the command c (N m), as the
-        plant's motor path computes it (alpha 1: the command itself)."""
-        return c.copy() if self.alpha == 1.0 else a + self.alpha * (c - a)
+        self._activation = activation_step(self._activation, oldest, *self.alphas)
 
     def planned_torque(self, ticks: int) -> Optional[np.ndarray]:
         """The plan's command ``ticks`` ticks after the last step's (see RtiController)."""
@@ -214,8 +266,13 @@ class TimedController:
         if p is None:
             return None
         n = len(p.u)
-        return replace(p, x=p.x[:, :N_JOINT_STATE].copy(), K=np.zeros((n, N_Q, N_JOINT_STATE)),
-                       Kb=np.zeros_like(p.Kb))
+        if self._zero_gains is None or len(self._zero_gains[0]) != n:
+            zeros = (np.zeros((n, N_Q, N_JOINT_STATE)), np.zeros_like(p.Kb))
+            for z in zeros:
+                z.setflags(write=False)     # shared by every policy sent
+            self._zero_gains = zeros
+        return replace(p, x=p.x[:, :N_JOINT_STATE].copy(), K=self._zero_gains[0],
+                       Kb=self._zero_gains[1])
 
 
 def prediction_function(dynamics: Dynamics, dt: float, substeps: int, ticks: int
@@ -224,7 +281,8 @@ def prediction_function(dynamics: Dynamics, dt: float, substeps: int, ticks: int
     the module docstring in one function. From the sensed plant state x (24) and perturbation d
     (6; their base input held), the activation a (6, N m, the torque of the tick before) and
     the ``ticks`` commands c (6 x ticks, N m, oldest first) that reach the muscles on the
-    ticks from the sensed one on: a_j = a_{j-1} + alpha (c_j - a_{j-1}) and the joint state
+    ticks from the sensed one on: a_j = a_{j-1} + alpha_j (c_j - a_{j-1}) (alpha (2) =
+    [alpha_act, alpha_deact], alpha_act where |c_j| > |a_{j-1}|) and the joint state
     (12) stepped with a_j by the OCP's RK4 (``dt`` s, ``substeps``); returns the joint state
     ``ticks`` ticks later and the last activation."""
     step = rk4(dynamics.ode_joint, dt, substeps, 'mpc_step')
@@ -232,11 +290,12 @@ def prediction_function(dynamics: Dynamics, dt: float, substeps: int, ticks: int
     d = ca.SX.sym('d', N_PERTURBATION)
     a0 = ca.SX.sym('a', N_Q)
     c = ca.SX.sym('c', N_Q, ticks)
-    alpha = ca.SX.sym('alpha')
+    alpha = ca.SX.sym('alpha', 2)
     b = dynamics.base_input(x, d)
     xj, a = x[:N_JOINT_STATE], a0
     for j in range(ticks):
-        a = a + alpha * (c[:, j] - a)
+        cj = c[:, j]
+        a = a + ca.if_else(ca.fabs(cj) > ca.fabs(a), alpha[0], alpha[1]) * (cj - a)
         xj = step(xj, a, b)
     return ca.Function('mpc_predict', [x, d, a0, c, alpha], [xj, a],
                        ['x', 'd', 'a', 'c', 'alpha'], ['xj', 'a_end'])

@@ -53,6 +53,21 @@ def test_realtime_answers_only_the_newest_state_and_counts_the_rest():
     assert p.offer_joint(5 * DT, np.zeros(12)) == 'old'
 
 
+def test_ticks_since_answer_counts_the_states_not_answered():
+    p = realtime()
+    p.offer_perturbation(0, np.ones(6))
+    assert p.ticks_since_answer(4 * DT) == 1          # before the first answer
+    state(p, 0)
+    solve(p)
+    for k in (1, 2, 3):
+        state(p, k)
+    a = p.take()
+    assert a.stamp == 3 * DT and p.ticks_since_answer(a.stamp) == 3
+    p.answered(a.stamp, TAU)
+    state(p, 4)
+    assert p.ticks_since_answer(p.take().stamp) == 1
+
+
 def test_realtime_pairs_the_newest_perturbation_not_newer_than_the_state():
     p = realtime()
     p.offer_perturbation(2 * DT, np.full(6, 2.0))

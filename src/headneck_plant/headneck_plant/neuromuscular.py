@@ -4,7 +4,10 @@ A person senses head motion through the vestibular organs and the neck muscles' 
 acts through muscles; both paths take time (docs/references.md, "Neuromuscular timing"):
 
 - **sensory delay** tau_s: the controller acts on the state and the trunk acceleration sensed
-  tau_s ago (vestibulo-collic and cervico-collic reflex latencies);
+  tau_s ago (vestibulo-collic and cervico-collic reflex latencies); optionally the trunk's
+  motion (its state and acceleration, which the brain knows through the vestibular organs:
+  the head in space less the neck's angles) with a delay of its own, tau_v, and the joint
+  state (neck muscle spindles, joint receptors) with tau_s;
 - **motor delay** tau_m: a command reaches the muscles tau_m after it is issued;
 - **activation** tau_act (and optionally a slower deactivation tau_deact): first-order
   excitation-activation dynamics between the delayed command and the joint torque.
@@ -55,12 +58,15 @@ class NeuromuscularTiming:
         motor_delay: tau_m, from a command to the muscles.
         activation: tau_act, first-order activation time constant (0: none).
         deactivation: tau_deact, the time constant while the torque falls (0: tau_act).
+        vestibular_delay: tau_v, the delay of the trunk's sensed motion (trunk state and
+            acceleration; 0: sensory_delay, the joint state's).
     """
 
     sensory_delay: float = 0.0
     motor_delay: float = 0.0
     activation: float = 0.0
     deactivation: float = 0.0
+    vestibular_delay: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -75,11 +81,15 @@ class NeuromuscularTiming:
     def is_zero(self) -> bool:
         """True when the model has no delay and no activation (today's model)."""
         return not (self.sensory_delay or self.motor_delay or self.activation
-                    or self.deactivation)
+                    or self.deactivation or self.vestibular_delay)
 
     def ticks(self, dt: float = TICK_DT) -> Tuple[int, int]:
         """(n_s, n_m): the delays in whole ticks of ``dt`` (s), rounded."""
         return int(round(self.sensory_delay / dt)), int(round(self.motor_delay / dt))
+
+    def vestibular_ticks(self, dt: float = TICK_DT) -> int:
+        """n_v: the trunk motion's sensory delay in whole ticks (n_s when not set)."""
+        return int(round((self.vestibular_delay or self.sensory_delay) / dt))
 
     def alphas(self, dt: float = TICK_DT) -> Tuple[float, float]:
         """(alpha_act, alpha_deact): the activation update factors per tick (1: none)."""
@@ -89,7 +99,7 @@ class NeuromuscularTiming:
         return act, deact
 
     def as_dict(self) -> dict:
-        """The four values by name, s."""
+        """The values by name, s."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
@@ -111,7 +121,7 @@ def timing_from_dict(tree: Mapping[str, Any], where: str = 'timing',
         timing = NeuromuscularTiming(**values)
     except TimingConfigError as exc:
         raise TimingConfigError(f'{where}: {exc}') from None
-    for key in ('sensory_delay', 'motor_delay'):
+    for key in ('sensory_delay', 'motor_delay', 'vestibular_delay'):
         v = getattr(timing, key)
         if abs(v / dt - round(v / dt)) * dt > 1e-9:
             raise TimingConfigError(f'{where}.{key}: {v:g} s is not a whole number of ticks of '
@@ -123,14 +133,33 @@ def load_timing_file(path: Union[str, Path]) -> NeuromuscularTiming:
     """The top-level ``timing:`` section of a YAML file (an MPC settings file written by
     ``fit --published NAME --timing``, or a file of its own); zero timing without one. An
     unreadable file or a bad section raises :class:`TimingConfigError` naming the file."""
+    timing = timing_section(path)
+    return NeuromuscularTiming() if timing is None else timing
+
+
+def timing_section(path: Union[str, Path]) -> Optional[NeuromuscularTiming]:
+    """As :func:`load_timing_file`, but None when the file has no ``timing:`` section."""
     tree = load_yaml(Path(path), TimingConfigError)
     if not isinstance(tree, Mapping) or 'timing' not in tree:
-        return NeuromuscularTiming()
+        return None
     return timing_from_dict(tree['timing'], where=f'{path}: timing')
 
 
 def _names() -> Tuple[str, ...]:
     return tuple(f.name for f in fields(NeuromuscularTiming))
+
+
+def activation_step(a: np.ndarray, c: np.ndarray, alpha_act: float,
+                    alpha_deact: Optional[float] = None) -> np.ndarray:
+    """One tick of the activation from the torque ``a`` toward the delayed command ``c``
+    (both N m, 6; a new array): alpha_act per joint while |c| > |a|, else alpha_deact
+    (default alpha_act); alpha 1 is the command itself (module docstring)."""
+    alpha_deact = alpha_act if alpha_deact is None else alpha_deact
+    if alpha_act == 1.0 and alpha_deact == 1.0:
+        return np.array(c, dtype=float)
+    if alpha_act == alpha_deact:
+        return a + alpha_act * (c - a)
+    return a + np.where(np.abs(c) > np.abs(a), alpha_act, alpha_deact) * (c - a)
 
 
 class MotorPath:
@@ -167,12 +196,7 @@ class MotorPath:
         if self.n_m:
             self._line.append(c.copy())
             c = self._line.popleft()
-        if self.alpha_act == 1.0 and self.alpha_deact == 1.0:
-            self.activation = c.copy()
-        else:
-            rising = np.abs(c) > np.abs(self.activation)
-            alpha = np.where(rising, self.alpha_act, self.alpha_deact)
-            self.activation = self.activation + alpha * (c - self.activation)
+        self.activation = activation_step(self.activation, c, self.alpha_act, self.alpha_deact)
         return self.activation.copy()
 
     @property
@@ -203,6 +227,15 @@ class DelayedCommands:
         if self._first is None or stamp_ns <= self._first[0]:
             self._first = (int(stamp_ns), c)
         self._by_stamp[int(stamp_ns)] = c
+
+    def prefill(self, t0_ns: int, command: np.ndarray, held_ns: Optional[int] = None) -> None:
+        """The muscles held ``command`` (N m, 6) before tick 0 = ``t0_ns``: it fills the slots
+        t0 - n_m dt .. t0 - dt (and ``held_ns``, the stamp it was accepted with, if given)."""
+        stamps = {int(t0_ns) - j * self.dt_ns for j in range(1, self.n_m + 1)}
+        if held_ns is not None:
+            stamps.add(int(held_ns))
+        for stamp in sorted(stamps):
+            self.put(stamp, command)
 
     def due(self, tick_ns: int) -> Tuple[int, Optional[np.ndarray]]:
         """(slot stamp t_{k - n_m}, its command or None if it has not come) for tick t_k;

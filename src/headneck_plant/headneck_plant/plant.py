@@ -332,10 +332,8 @@ class PlantLoop:
         if stamp_ns is not None:
             held = min(held, int(stamp_ns))
         self._tau_held = (held, np.asarray(tau, dtype=float).copy())
-        if self.delayed is not None:   # the muscles held it before t0: slots t0 - n_m dt ..
-            for stamp in {held, *(int(t0_ns) - j * self.settings.dt_ns
-                                  for j in range(1, self.delayed.n_m + 1))}:
-                self.delayed.put(stamp, self._tau_held[1])
+        if self.delayed is not None:   # the muscles held it before t0
+            self.delayed.prefill(int(t0_ns), self._tau_held[1], held)
 
     def _needs_perturbation(self) -> bool:
         return self.settings.lockstep and self.settings.require_perturbation

@@ -92,6 +92,9 @@ def status_values(loop: PlantLoop, mode: str, state: str, window: Mapping[str, f
         'start_gate_unmatched_answers': counters.start_not_ready,
         'recorder_ready': int(recorder_ready),
         'rejected_total': rejected,
+        'motor_delay_s': loop.settings.timing.motor_delay,
+        'activation_s': loop.settings.timing.activation,
+        'deactivation_s': loop.settings.timing.deactivation,
     }
     if imu_cost is not None:
         p50, p99 = imu_cost.quantiles((0.5, 0.99))
