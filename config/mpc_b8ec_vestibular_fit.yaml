@@ -4,16 +4,16 @@
 # fitted to the published readings happee2017_b8ec_pitch, happee2017_b8ec_x_global,
 #     happee2017_b8ec_x_rh with neuromuscular timing (linearized loop, efference copy, bounds
 #     inactive)
-# timing: sensory delay 15 ms, motor delay 10 ms (fixed: only the total is identified), activation
-#     40.0 ms, trunk motion (vestibular) delay 5 ms
+# timing: sensory delay 15 ms, motor delay 10 ms (fixed: only the totals with it are identified),
+#     activation 40.0 ms, trunk motion (vestibular) delay 5 ms
 # cost 0.2784 (start weights without timing: 0.5598); best cost per total delay (ms): {"15":
-#     0.3224356732160043, "20": 0.3437692585467166, "20, vestibular 5": 0.28953255731485816, "25":
-#     0.3951167614295982, "25, vestibular 5": 0.27835100541215646, "30": 0.48551387777161525, "30,
-#     vestibular 5": 0.28670151035794317, "35": 0.5984965960216774, "35, vestibular 5":
-#     0.3305530369113461}
+#     0.3224356732160043, "20": 0.3437692585467166, "20, vestibular 15": 0.28953255731485816,
+#     "25": 0.3951167614295982, "25, vestibular 15": 0.27835100541215646, "30":
+#     0.48551387777161525, "30, vestibular 15": 0.28670151035794317, "35": 0.5984965960216774,
+#     "35, vestibular 15": 0.3305530369113461}
 # at the search bounds (not identified): qd_upper_pitch, terminal_q_lower_pitch,
 #     terminal_q_upper_pitch, terminal_qd_lower_pitch, terminal_qd_upper_pitch, activation
-# 1585 evaluations, 17.8 s
+# 1585 evaluations, 17.5 s
 # | condition | signal | f, Hz | gain model/published | phase model - published, deg |
 # |---|---|---|---|---|
 # | B8EC | pitch | 0.306 (low-power line) | 0.835 | -43 |

@@ -83,7 +83,8 @@ class TimingFitResult:
     Attributes:
         weights, timing: the best fit.
         cost: 0.5 sum of squared residuals at the best fit; ``cost_by_delay``: the best cost
-            per total delay (ms); ``delay_free_cost``: the start weights without timing.
+            per total delay (ms; ", vestibular T": with the sensed trunk motion's total T,
+            tau_v + tau_m); ``delay_free_cost``: the start weights without timing.
         rows: per reading point as :meth:`PublishedObjective.rows`.
         at_bounds: parameters that ended on their search box.
         evaluations, seconds: objective evaluations and wall time.
@@ -155,14 +156,14 @@ def fit_timing(readings: Sequence[PublishedFrf], model: LinearModel, horizon: in
     by_delay: Dict[str, float] = {}
     evaluations = 0
     for tau_s, tau_v in [(s, v) for s in settings.sensory_delays
-                         for v in settings.vestibular_delays if abs(v - s) > 1e-12]:
+                         for v in settings.vestibular_delays if v == 0 or abs(v - s) > 1e-12]:
         timing = NeuromuscularTiming(tau_s, settings.motor_delay, settings.activation[0],
                                      vestibular_delay=tau_v)
         obj = TimedObjective(readings, model, horizon, torque_reference,
                              settings.phase_weight, timing, fixed)
         obj.base = start
-        key = f'{1e3 * (tau_s + settings.motor_delay):.0f}' + (
-            f', vestibular {1e3 * tau_v:.0f}' if tau_v else '')
+        key = f'{1e3 * (tau_s + settings.motor_delay):.0f}' + (      # the two totals
+            f', vestibular {1e3 * (tau_v + settings.motor_delay):.0f}' if tau_v else '')
         for tau0 in settings.activation_starts:
             th0 = np.clip(np.r_[mid, tau0], lo + 1e-9, hi - 1e-9)
             res = optimize.least_squares(obj, th0, bounds=(lo, hi), diff_step=1e-3,
@@ -222,16 +223,17 @@ def run(readings: Sequence[PublishedFrf], out, mpc_config=None, body=None,
         if not quiet:
             print(f'fit: {line}', file=sys.stderr, flush=True)
 
-    say(f'{len(settings.sensory_delays)} total delays x {len(settings.vestibular_delays)} '
-        f'vestibular delays x {len(settings.activation_starts)} starts (about 3 s each)')
+    pairs = sum(1 for s in settings.sensory_delays for v in settings.vestibular_delays
+                if v == 0 or abs(v - s) > 1e-12)
+    say(f'{pairs} pairs of delays x {len(settings.activation_starts)} starts (about 1 s each)')
     res = fit_timing(readings, model, mpc.horizon, mpc.torque_reference,
                      weights_from_settings(mpc), settings, say)
     t = res.timing
     lines = [f'fitted to the published readings {", ".join(r.name for r in readings)} with '
              'neuromuscular timing (linearized loop, efference copy, bounds inactive)',
              f'timing: sensory delay {1e3 * t.sensory_delay:.0f} ms, motor delay '
-             f'{1e3 * t.motor_delay:.0f} ms (fixed: only the total is identified), activation '
-             f'{1e3 * t.activation:.1f} ms' + (
+             f'{1e3 * t.motor_delay:.0f} ms (fixed: only the totals with it are identified), '
+             f'activation {1e3 * t.activation:.1f} ms' + (
                  f', trunk motion (vestibular) delay {1e3 * t.vestibular_delay:.0f} ms'
                  if t.vestibular_delay else ''),
              f'cost {res.cost:.4g} (start weights without timing: {res.delay_free_cost:.4g}); '

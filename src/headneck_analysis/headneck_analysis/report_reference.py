@@ -72,7 +72,9 @@ def timing_mismatch(plant: Optional[Dict[str, float]], mpc_timing) -> Optional[s
     trial's loop."""
     if plant is None:
         return None
-    mpc = mpc_timing.as_dict()
+    plant, mpc = dict(plant), mpc_timing.as_dict()
+    for t in (plant, mpc):          # deactivation 0 is the activation time constant
+        t['deactivation'] = t['deactivation'] or t['activation']
     diff = [f'{k} {plant[k] * 1e3:g} ms vs {mpc[k] * 1e3:g} ms' for k in PLANT_TIMING_KEYS
             if abs(plant[k] - mpc[k]) > 1e-9]
     if not diff:

@@ -216,7 +216,9 @@ def _parser() -> argparse.ArgumentParser:
     src.add_argument('--trial', type=Path, help='trial CSV whose trunk input drives the run')
     p.add_argument('--duration', type=float, help='s; default the whole profile/trial')
     p.add_argument('--controller', choices=('rti', 'linear'), default='rti')
-    p.add_argument('--weights', type=Path, help='weights YAML (fit output / mpc.yaml)')
+    p.add_argument('--weights', type=Path,
+                   help='weights YAML (fit output / mpc.yaml; its timing: section, if any, '
+                        'too)')
     p.add_argument('--mpc-config', type=Path, help='MPC settings YAML (default mpc.yaml)')
     p.add_argument('--body', type=Path, help='body YAML (default body_50th_male.yaml)')
     p.add_argument('--out', type=Path, required=True, help='.npz or .csv')
@@ -234,8 +236,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 def _run(args: argparse.Namespace) -> int:
     from headneck_analysis.mpc_adapter import load_weights_yaml
     from headneck_plant.model import default_body_path, load_body
+    from headneck_plant.neuromuscular import timing_section
     dyn = Dynamics(load_body(args.body or default_body_path()))
     weights = load_weights_yaml(args.weights) if args.weights else None
+    timing = timing_section(args.weights) if args.weights else None   # a timed fit's own
     if args.profile:
         prof = load_profile(args.profile)
         d = prof.samples(0.005)
@@ -245,7 +249,7 @@ def _run(args: argparse.Namespace) -> int:
         d, name, period, excited = trial.d, trial.name, trial.period, trial.excited
     if args.duration is not None:
         d = d[:int(round(args.duration / 0.005))]
-    ctrl = make_controller(args.controller, dyn, weights, args.mpc_config)
+    ctrl = make_controller(args.controller, dyn, weights, args.mpc_config, timing=timing)
     res = simulate(ctrl, dyn, d, SimulationSettings(progress=args.progress))
     if args.out.suffix == '.csv':
         write_csv(res.trial(name, period, excited), args.out)

@@ -25,9 +25,9 @@ is linear), so the matrices and the recursion cannot disagree. Zero timing retur
 
 Closed-loop state (deviations from upright rest, trunk position/velocity dropped as in
 closed_loop): [x (18), a_{k-1} .. a_{k-1-n_s} (6 (n_s+1), with activation), c_{k-1} ..
-c_{k-L} (6 L), x_{k-1} .. x_{k-n_h} (24 n_h), d_{k-1} .. d_{k-n_h} (6 n_h)], n_h = max(n_s,
-n_v); input [d_k (6),
-1]; outputs [HEAD_SIGNALS (4), applied torque deviation a_k (6)] as closed_loop's.
+c_{k-L} (6 L), x_{k-1} .. x_{k-n_h} (24 n_h), d_{k-1} .. d_{k-n_h} (6 n_h)] with
+n_h = max(n_s, n_v); input [d_k (6), 1]; outputs [HEAD_SIGNALS (4), applied torque deviation
+a_k (6)] as closed_loop's.
 """
 
 from typing import Optional, Tuple

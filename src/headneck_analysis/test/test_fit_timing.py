@@ -99,7 +99,7 @@ def test_recovers_a_vestibular_delay_of_its_own(model):
     # the same joint-state delay without a vestibular one of its own cannot reach them; 5 ms
     # with 5 ms is one delay (tried once)
     assert res.cost_by_delay['25'] > 100 * res.cost
-    assert sorted(res.cost_by_delay) == ['15', '25', '25, vestibular 5']
+    assert sorted(res.cost_by_delay) == ['15', '25', '25, vestibular 15']   # the totals
 
 
 def test_vestibular_grid_takes_whole_ticks_only():

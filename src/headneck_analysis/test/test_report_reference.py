@@ -47,8 +47,18 @@ def test_a_plant_timing_other_than_the_mpc_settings_is_named(tmp_path):
                                           'deactivation': 0.0}
     text = bag_timing_mismatch(bag, timed)
     assert 'motor_delay 0 ms vs 10 ms' in text and 'activation 0 ms vs 40 ms' in text
-    assert 'deactivation' not in text
+    assert 'deactivation 0 ms vs 40 ms' in text      # the MPC's 0: its activation's 40 ms
     same = _bag(tmp_path / 'same', [('motor_delay_s', '0.01'), ('activation_s', '0.04'),
                                     ('deactivation_s', '0.0')])
     assert bag_timing_mismatch(same, timed) is None
     assert bag_timing_mismatch(_bag(tmp_path / 'old', [('status', 'ok')]), timed) is None
+
+
+def test_deactivation_zero_is_the_activation_time_constant(tmp_path):
+    from headneck_analysis.report_reference import timing_mismatch
+    from headneck_plant.neuromuscular import NeuromuscularTiming
+    plant = {'motor_delay': 0.01, 'activation': 0.04, 'deactivation': 0.0}
+    assert timing_mismatch(plant, NeuromuscularTiming(0.005, 0.01, 0.04, 0.04)) is None
+    assert 'deactivation 40 ms vs 60 ms' in timing_mismatch(
+        plant, NeuromuscularTiming(0.005, 0.01, 0.04, 0.06))
+    assert plant['deactivation'] == 0.0          # the caller's values are left as they were

@@ -29,7 +29,7 @@ def _reference(model, weights, timing, d):
     MotorPath, the controller's own MotorPath as its efference copy, deques of the sensed
     samples (deviations from upright rest, gravity torque reference)."""
     n_s, n_m = timing.ticks(model.dt)
-    n_v = timing.vestibular_ticks(model.dt)
+    n_v = round((timing.vestibular_delay or timing.sensory_delay) / model.dt)   # 0: n_s
     alpha = timing.alphas(model.dt)[0]
     act = alpha < 1.0
     ug = model.u_gravity

@@ -25,8 +25,10 @@ states answers the newest, ``states_dropped``): the senses of the ticks between 
 linear interpolation of the two states and perturbations it has, and the efference copy holds
 the previous command over them, the torque the plant's motor path applies for a tick that
 got no command under its hold and its ``receding`` policy law (zero gains: the first planned
-command, which is the command sent). The plan (:attr:`last_solution`) starts at tick
-k + n_m (:attr:`plan_offset_ticks`); the MPC node stamps its prediction message with it.
+command, which is the command sent; under ``policy_law: plan`` the plant applies planned rows
+instead and the efference copy differs from it over the gap). The plan
+(:attr:`last_solution`) starts at tick k + n_m (:attr:`plan_offset_ticks`); the MPC node
+stamps its prediction message with it.
 
 The efference copy starts full of the first command and the activation model at it, as the
 plant's motor path does (:class:`headneck_plant.neuromuscular.MotorPath` with ``initial``
@@ -136,8 +138,8 @@ class TimedController:
     @property
     def activation_estimate(self) -> Optional[np.ndarray]:
         """The activation model's torque (6, N m) of tick k - n_s after the step of tick k:
-        what the plant's motor path applied then if every command reached it and it has no
-        slower deactivation (a copy; None before the first step)."""
+        what the plant's motor path applied then if every command reached it or was covered
+        as :meth:`make_step` assumes (a copy; None before the first step)."""
         return None if self._activation is None else self._activation.copy()
 
     def set_weights(self, **weights: object) -> None:
@@ -221,10 +223,13 @@ class TimedController:
         ring = self._ring
         newest = (self._ring_pos - 1) % ring
         x0, d0 = self._xs_ring[newest].copy(), self._ds_ring[newest].copy()
-        for j in range(max(1, ticks - ring), ticks):   # older ones leave the ring unread
+        dx, dd = x - x0, d - d0
+        rpy = dx[STATE_RPY_BASE]         # the trunk's angles the short way round
+        dx[STATE_RPY_BASE] = (rpy + math.pi) % (2.0 * math.pi) - math.pi
+        for j in range(max(1, ticks - ring + 1), ticks):   # older ones leave the ring unread
             w = j / ticks
-            self._xs_ring[self._ring_pos] = x0 + w * (x - x0)
-            self._ds_ring[self._ring_pos] = d0 + w * (d - d0)
+            self._xs_ring[self._ring_pos] = x0 + w * dx
+            self._ds_ring[self._ring_pos] = d0 + w * dd
             self._ring_pos = (self._ring_pos + 1) % ring
         if self._activation is None:
             return

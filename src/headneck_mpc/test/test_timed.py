@@ -102,9 +102,9 @@ def test_a_gap_is_covered_as_the_plant_covers_it(dynamics):
 
     ctrl.inner.make_step = recording
     motor = MotorPath(TIMING)
-    missed = {10, 11, 12, 20}
+    missed = {10, 11, 12, 20, *range(25, 34)}   # gaps of 4, 2 and 10 ticks (ring: 3)
     applied, estimates, previous, u = [], {}, None, None
-    for k in range(30):
+    for k in range(40):
         if k not in missed:
             x = np.zeros(24)
             x[12] = 1e-3 * k                       # trunk x position marks the tick
@@ -121,6 +121,8 @@ def test_a_gap_is_covered_as_the_plant_covers_it(dynamics):
     assert sensed[calls.index(13)] == pytest.approx(1e-3 * 11, abs=1e-15)   # interpolated
     assert sensed[calls.index(14)] == pytest.approx(1e-3 * 12, abs=1e-15)
     assert sensed[calls.index(22)] == pytest.approx(1e-3 * 20, abs=1e-15)
+    assert sensed[calls.index(34)] == pytest.approx(1e-3 * 32, abs=1e-15)
+    assert sensed[calls.index(35)] == pytest.approx(1e-3 * 33, abs=1e-15)
     with pytest.raises(ValueError, match='ticks'):
         ctrl.make_step(np.zeros(24), np.zeros(6), ticks=0)
 
@@ -146,6 +148,30 @@ def test_the_trunk_motion_is_sensed_with_its_own_delay(dynamics):
     for k in range(12):
         j = max(k - 4, 0)                      # tick k - n_v (the start's rest before 0)
         assert seen[k] == pytest.approx((1e-3 * j, 0.01 * j), abs=1e-15)
+
+
+def test_only_the_trunk_motion_late(dynamics):
+    # vestibular delay alone: no prediction, the joint state as sensed now, the trunk's
+    # motion 3 ticks late
+    ctrl = make_rti(_settings(NeuromuscularTiming(vestibular_delay=0.015)), dynamics,
+                    compiled=False)
+    assert (ctrl.n_s, ctrl.n_m, ctrl.n_v) == (0, 0, 3)
+    seen = []
+    inner_step = ctrl.inner.make_step
+
+    def recording(x_in, ds, preview=None):
+        seen.append((float(x_in[0]), float(x_in[12]), float(ds[0])))
+        return inner_step(x_in, ds, preview)
+
+    ctrl.inner.make_step = recording
+    for k in range(8):
+        x = np.zeros(24)
+        x[0], x[12] = 1e-4 * k, 1e-3 * k       # lower pitch and trunk x mark the tick
+        ctrl.make_step(x, np.array([0.01 * k, 0, 0, 0, 0, 0]))
+        ctrl.prepare()
+    for k in range(8):
+        j = max(k - 3, 0)
+        assert seen[k] == pytest.approx((1e-4 * k, 1e-3 * j, 0.01 * j), abs=1e-15)
 
 
 def test_policy_is_the_plan_without_feedback(dynamics):

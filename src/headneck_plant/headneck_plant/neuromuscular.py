@@ -19,7 +19,7 @@ the command c_k (N m, the torque the controller asks for at tick k):
 
 a_k the joint torque applied over tick k (N m; the activation reached at the tick's end, held
 over the tick), tau = tau_act while |c| exceeds |a| (activating) and tau_deact otherwise.
-tau = 0 gives alpha = 1, a_k = c_{k - n_m}; all three zero give today's model exactly: the
+tau = 0 gives alpha = 1, a_k = c_{k - n_m}; all zero give the model without timing exactly: the
 command is the torque of the tick it was computed for.
 
 Delays are whole ticks (5 ms at 200 Hz): :meth:`NeuromuscularTiming.ticks` rounds and
@@ -79,7 +79,7 @@ class NeuromuscularTiming:
 
     @property
     def is_zero(self) -> bool:
-        """True when the model has no delay and no activation (today's model)."""
+        """True when the model has no delay and no activation (the model without timing)."""
         return not (self.sensory_delay or self.motor_delay or self.activation
                     or self.deactivation or self.vestibular_delay)
 
