@@ -237,14 +237,14 @@ def fit_model(mpc_config: Optional[Path] = None, body: Optional[Path] = None,
     ``fit --published`` variant fits on. Settings with a ``timing:`` section are refused
     unless ``timing_ok`` (a fit without timing would not fit the controller they describe)."""
     from headneck_analysis.mpc_adapter import default_settings
-    from headneck_common.user_input import UserInputError
     from headneck_plant.dynamics import Dynamics
+    from headneck_plant.neuromuscular import refuse_timing
     from headneck_plant.model import load_body
     mpc = default_settings(mpc_config)
-    if not timing_ok and not mpc.timing.is_zero:
-        raise UserInputError(f'{mpc_config}: the settings have a timing: section; fit the '
-                             'timing with the weights (--timing) or start from settings '
-                             'without one')
+    if not timing_ok:
+        refuse_timing(mpc.timing, str(mpc_config), 'the settings have a timing: section; fit '
+                      'the timing with the weights (--timing) or start from settings without '
+                      'one')
     if body is not None:
         dyn = Dynamics(load_body(body))
     else:

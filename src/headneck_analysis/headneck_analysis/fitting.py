@@ -57,6 +57,7 @@ from headneck_analysis.fit_objective import (  # noqa: F401 (re-exported)
     _frf_costs_call, _map, DEFAULT_PARAMETERS, FAILED, FastObjective, FIXED_WEIGHT, FitConfigError,
     FitSettings, GA_OBJECTIVES, is_failure, load_fit_settings, scale_invariant, TIMING_BOUNDS,
     TIMING_PARAMETERS)
+from headneck_plant.neuromuscular import refuse_timing
 
 
 @dataclass
@@ -147,10 +148,10 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
     t_start = time.perf_counter()
     mpc = default_settings(mpc_config)
     horizon = mpc.horizon if horizon is None else horizon
-    if not settings.timing and not mpc.timing.is_zero:
-        raise FitConfigError(f'{mpc_config}: the MPC settings have a timing: section; fit the '
-                             'timing with the weights (fit.timing, fit --timing) or start from '
-                             'settings without one')
+    if not settings.timing:
+        refuse_timing(mpc.timing, str(mpc_config), 'the MPC settings have a timing: section; '
+                      'fit the timing with the weights (fit.timing, fit --timing) or start '
+                      'from settings without one', FitConfigError)
     if settings.torque_reference != mpc.torque_reference:
         raise FitConfigError(f'fit.torque_reference {settings.torque_reference!r} differs from '
                              f'the MPC settings\' {mpc.torque_reference!r}')

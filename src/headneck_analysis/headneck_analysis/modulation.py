@@ -163,12 +163,10 @@ def _fits(specs: Sequence[str]) -> List[Tuple[str, Path]]:
         if not path.is_file():
             raise UserInputError(f'modulation: --fit {name}: {file}: no such file (here or '
                                  'among the installed MPC configs)')
-        from headneck_plant.neuromuscular import timing_section
-        timing = timing_section(path)
-        if timing is not None and not timing.is_zero:
-            raise UserInputError(f'modulation: --fit {name}: {path}: timing: the modulation '
-                                 "analysis is the delay-free MPC's first-step feedback; "
-                                 'give a fit without neuromuscular timing')
+        from headneck_plant.neuromuscular import refuse_timing, timing_section
+        refuse_timing(timing_section(path), f'modulation: --fit {name}: {path}',
+                      "the modulation analysis is the delay-free MPC's first-step feedback; "
+                      'give a fit without neuromuscular timing')
         out.append((name, path))
     return out
 

@@ -30,11 +30,11 @@ from headneck_analysis.linearized import LinearMpcSpec, MpcWeights
 from headneck_analysis.linear_loop import LinearMpcController
 from headneck_analysis.progress import Progress
 from headneck_common.conventions import N_STATE
-from headneck_common.user_input import run_cli, UserInputError
+from headneck_common.user_input import run_cli
 from headneck_mpc.simulate import run_closed_loop
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
-from headneck_plant.neuromuscular import NeuromuscularTiming
+from headneck_plant.neuromuscular import NeuromuscularTiming, refuse_timing
 from perturbation_player.signals import ProfileError
 
 
@@ -180,14 +180,12 @@ def make_controller(kind: str, dynamics: Dynamics, weights: Optional[MpcWeights]
     ``body_scaling`` ('similar' or 'none') overrides. ``timing``: the RTI MPC's neuromuscular
     timing instead of the settings' (the linear controller has none: refused)."""
     if kind == 'linear':
-        if timing is not None and not timing.is_zero:
-            raise UserInputError('controller linear: no neuromuscular timing (use rti)')
+        why = 'the linear controller has no neuromuscular timing (use rti)'
+        refuse_timing(timing, 'controller linear', why)
         if mpc_config is not None:
             from headneck_analysis.mpc_adapter import default_settings, linear_spec
             settings = default_settings(mpc_config)
-            if not settings.timing.is_zero:
-                raise UserInputError(f'{mpc_config}: timing: the linear controller has no '
-                                     'neuromuscular timing (use rti)')
+            refuse_timing(settings.timing, str(mpc_config), why)
             spec = linear_spec(settings, weights)
         else:
             spec = LinearMpcSpec() if weights is None else LinearMpcSpec(weights=weights)

@@ -13,6 +13,7 @@ import numpy as np
 from headneck_common.conventions import STATE_RPY_BASE
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.integrator import rk4
+from headneck_plant.neuromuscular import refuse_timing
 from headneck_mpc.controller_stats import ControllerStats, Policy
 from headneck_mpc.ocp import (
     gravity_torque, lsq_functions, MpcConfigError, MpcSettings, NB, NU, NX, OcpLayout)
@@ -34,9 +35,8 @@ class ConvergedController:
                  rti: Optional[RtiController] = None) -> None:
         if method not in ('sqp', 'ipopt'):
             raise ValueError(f'method: expected "sqp" or "ipopt", got {method!r}')
-        if not settings.timing.is_zero:
-            raise MpcConfigError('timing: the converged controller has no neuromuscular timing '
-                                 '(use mode rti)')
+        refuse_timing(settings.timing, 'converged controller', 'it has no neuromuscular '
+                      'timing (use mode rti)', MpcConfigError)
         self.settings = settings
         self.dynamics = dynamics
         self.method = method

@@ -87,6 +87,11 @@ class TimedController:
         self.n_v = settings.timing.vestibular_ticks(settings.dt)
         self.alphas = settings.timing.alphas(settings.dt)
         """(alpha_act, alpha_deact): the activation factors per tick, as the plant's."""
+        slowest = min(self.alphas)
+        self._settle = 1 if slowest >= 1.0 else int(math.ceil(
+            math.log(1e-12) / math.log(1.0 - slowest)))
+        """Ticks after which the activation model is within 1e-12 of a held command (its
+        error falls by 1 - alpha per tick): the longest hold a gap needs."""
         n = self.n_s + self.n_m
         self._predict: Optional[Buffered] = None
         self._sent_flat = np.zeros(N_Q * n)
@@ -234,16 +239,8 @@ class TimedController:
         if self._activation is None:
             return
         previous = self._last_sent
-        for _ in range(min(ticks - 1, len(self._sent) + self._settle_ticks())):
+        for _ in range(min(ticks - 1, len(self._sent) + self._settle)):
             self._remember(previous)
-
-    def _settle_ticks(self) -> int:
-        """Ticks after which the activation model is within 1e-12 of a held command (its
-        error falls by 1 - alpha per tick)."""
-        alpha = min(self.alphas)
-        if alpha >= 1.0:
-            return 1
-        return int(math.ceil(math.log(1e-12) / math.log(1.0 - alpha)))
 
     def _remember(self, command: np.ndarray) -> None:
         """The efference copy of c_k; the activation model advances one tick."""

@@ -129,6 +129,15 @@ def timing_from_dict(tree: Mapping[str, Any], where: str = 'timing',
     return timing
 
 
+def refuse_timing(timing: Optional[NeuromuscularTiming], where: str, why: str,
+                  error: type = TimingConfigError) -> None:
+    """Raise ``error`` (a UserInputError subclass: one line, exit 2) as ``<where>: timing:
+    <why>`` when ``timing`` is set: for a consumer without neuromuscular timing, so that timed
+    settings never run without their timing."""
+    if timing is not None and not timing.is_zero:
+        raise error(f'{where}: timing: {why}')
+
+
 def load_timing_file(path: Union[str, Path]) -> NeuromuscularTiming:
     """The top-level ``timing:`` section of a YAML file (an MPC settings file written by
     ``fit --published NAME --timing``, or a file of its own); zero timing without one. An
