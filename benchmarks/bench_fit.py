@@ -3,13 +3,13 @@
 Stages (wall time of each is reported):
 
 1. ``experiment``: the synthetic subject. The offline simulator (nonlinear plant + the
-   headneck_mpc RtiController, config/mpc.yaml, gravity torque reference) with weights
-   :data:`TRUTH` (not the defaults) on the four paper bandwidths ap_0p3_1p2/2p0/4p0/8p0 of
-   perturbation_player (``--periods`` multisine periods each, fades included), then 20 dB
-   white measurement noise on the four head signals. Trials = the profiles' analysis windows
-   (whole periods after the fade-in). Held-out trials: the same four bands with random
-   phases (``phases: random``, other seeds), ``--held-out-rms`` amplitude and other noise
-   seeds, never shown to the fit.
+   headneck_mpc RtiController, config/mpc.yaml without its timing, gravity torque reference)
+   with weights :data:`TRUTH` (not the defaults) on the four paper bandwidths
+   ap_0p3_1p2/2p0/4p0/8p0 of perturbation_player (``--periods`` multisine periods each, fades
+   included), then 20 dB white measurement noise on the four head signals. Trials = the
+   profiles' analysis windows (whole periods after the fade-in). Held-out trials: the same
+   four bands with random phases (``phases: random``, other seeds), ``--held-out-rms``
+   amplitude and other noise seeds, never shown to the fit.
 2. ``ga`` and ``minimax``: headneck_analysis.fitting.fit on the linear fast path with the settings
    of config/fit.yaml (five weights; q_upper_pitch fixed at the paper value because a common
    scale of all weights leaves the controller unchanged).
@@ -60,6 +60,7 @@ from headneck_common.conventions import HEAD_SIGNALS
 from headneck_common.resources import config_path
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.model import default_body_path, load_body
+from headneck_plant.neuromuscular import NeuromuscularTiming
 from perturbation_player.signals import profile_from_dict, profile_path
 
 DT = 0.005
@@ -119,7 +120,8 @@ def _run_nonlinear(args: Tuple[Dict[str, float], str, int, Any, Any]) -> Dict[st
     weights, band, periods, seed, rms = args
     prof = _profile(band, periods, seed, rms)
     dyn = Dynamics(load_body(default_body_path()))
-    ctrl = make_controller('rti', dyn, MpcWeights.from_dict(weights))
+    ctrl = make_controller('rti', dyn, MpcWeights.from_dict(weights),
+                           timing=NeuromuscularTiming())      # the fit's model: no timing
     d = prof.samples(DT)
     res = simulate(ctrl, dyn, d)
     if not res.completed:
@@ -166,7 +168,7 @@ def _fit_truth(truth: Dict[str, float], ex: Any, args: Any, settings: Any) -> Di
     _, fit_trials = _noisy(runs[:4], fit_specs, 10)
     held_clean, held_trials = _noisy(runs[4:], held_specs, 20)
 
-    mpc = default_settings()
+    mpc = default_settings(timed=False)
     dyn = Dynamics(load_body(default_body_path()))
     t0 = time.perf_counter()
     model = LinearModel(dyn, mpc.dt, mpc.substeps)

@@ -2,8 +2,9 @@
 
 One closed loop of ``--seconds`` (default 10 s = 2000 ticks) on a perturbation profile
 (default ``ap_0p3_4p0``, the paper's 0.3-4 Hz AP multisine, from ``--start`` s on, i.e. after
-its fade-in), the default weights (config/mpc.yaml; ``--config config/mpc_paper.yaml``: the
-paper's), plant (``PlantIntegrator``, compiled) and MPC in one process, tick order as the
+its fade-in), the weights fitted without timing (config/mpc_b8ec_untimed_fit.yaml: the
+comparisons with IPOPT and the converged SQP have no timing; ``--config config/mpc_paper.yaml``:
+the paper's), plant (``PlantIntegrator``, compiled) and MPC in one process, tick order as the
 stack: make_step (feedback) -> prepare -> plant step.
 
 Measured:
@@ -35,7 +36,7 @@ Measured:
 - Closed-loop RMS of head pitch (rad) and head x (m) relative to the trunk
   (``Dynamics.head``: angles[0], displacement[0]).
 - ``timing``: the cost of neuromuscular timing (``--timing on``, default): the settings of
-  ``--timing-config`` (default config/mpc_b8ec_timing_fit.yaml: weights fitted with their
+  ``--timing-config`` (default config/mpc.yaml, the default model: weights fitted with their
   timing) with their timing (:class:`headneck_mpc.timed.TimedController`, the plant with its
   motor path) and the same settings with zero timing, on the same stretch of the profile and
   over the whole profile offline: feedback, preparation and total per tick, the offline real-
@@ -125,14 +126,15 @@ def main() -> None:
                         help='compare the OCP with and without neuromuscular timing')
     parser.add_argument('--timing-config', type=Path, default=None,
                         help='MPC settings YAML with a timing: section (default: '
-                        'config/mpc_b8ec_timing_fit.yaml)')
+                        'config/mpc.yaml)')
     benchlib.add_output(parser, 'bench_mpc')
     args = parser.parse_args()
     n_ticks = int(round(args.seconds / DT))
     if n_ticks < 2:
         parser.error('--seconds must give at least 2 ticks')
 
-    settings = load_mpc_settings(args.config or config_path('mpc.yaml', 'headneck_mpc'))
+    settings = load_mpc_settings(args.config or config_path('mpc_b8ec_untimed_fit.yaml',
+                                                            'headneck_mpc'))
     if not settings.timing.is_zero:
         parser.error(f'--config {args.config}: has a timing: section; the comparisons here '
                      '(IPOPT, converged SQP) have no timing: give it as --timing-config')
@@ -263,7 +265,7 @@ def _timing_costs(path, plant, plant_dyn, d, profile):
     from headneck_analysis.simulator import simulate
     from headneck_mpc.timed import make_rti
     from headneck_plant.neuromuscular import MotorPath, NeuromuscularTiming
-    path = path or config_path('mpc_b8ec_timing_fit.yaml', 'headneck_mpc')
+    path = path or config_path('mpc.yaml', 'headneck_mpc')
     timed = replace(load_mpc_settings(path), feedback_budget_ms=math.inf)
     out = {'config': str(path), 'timing_s': timed.timing.as_dict()}
     d_all = load_profile(profile).samples(DT)

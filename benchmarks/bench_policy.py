@@ -1,7 +1,8 @@
 """Policy ticks offline: how much of the head response survives ticks without a fresh command.
 
 The one offline closed loop (headneck_mpc.simulate.run_closed_loop) of a perturbation profile,
-RTI MPC of config/mpc.yaml, once with a fresh command at every tick (the baseline) and then
+delay-free RTI MPC of config/mpc_b8ec_untimed_fit.yaml (the timed MPC's policy has no feedback
+gains, headneck_mpc.timed), once with a fresh command at every tick (the baseline) and then
 with a seeded fraction of the ticks "missed" in bursts: on a missed tick the MPC does not run
 and the torque is the newest policy (headneck_plant.policy, 25 steps) evaluated at the loop's
 state and base input, as the real-time plant does on a deadline miss, by each law
@@ -22,6 +23,7 @@ import numpy as np
 import benchlib
 from headneck_analysis.metrics import vaf
 from headneck_analysis.simulator import load_profile, make_controller
+from headneck_common.resources import config_path
 from headneck_common.conventions import N_JOINT_STATE, N_STATE, NS_PER_S, TICK_DT
 from headneck_mpc.simulate import run_closed_loop
 from headneck_plant.dynamics import Dynamics
@@ -100,7 +102,9 @@ def main(argv=None) -> None:
     d = load_profile(args.profile).samples(TICK_DT)[:int(round(args.seconds / TICK_DT))]
     skip = int(round(SKIP_S / TICK_DT))
     t0 = time.perf_counter()
-    base = run_closed_loop(make_controller('rti', dyn), dyn, np.zeros(N_STATE), d)
+    untimed = config_path('mpc_b8ec_untimed_fit.yaml', 'headneck_mpc')
+    base = run_closed_loop(make_controller('rti', dyn, mpc_config=untimed), dyn,
+                           np.zeros(N_STATE), d)
     out: Dict[str, Any] = {
         'profile': args.profile, 'seconds': args.seconds, 'rate': args.rate,
         'steps': STEPS, 'seed': SEED,
@@ -110,7 +114,7 @@ def main(argv=None) -> None:
     for law in POLICY_LAWS:
         for burst in args.bursts:
             mask = missed_mask(len(d), args.rate, burst, skip)
-            ctl = MissedTicks(make_controller('rti', dyn), dyn, mask, law)
+            ctl = MissedTicks(make_controller('rti', dyn, mpc_config=untimed), dyn, mask, law)
             res = run_closed_loop(ctl, dyn, np.zeros(N_STATE), d)
             done = res.stopped_at is None
             du = np.abs(res.u[mask] - base.u[mask]) if mask.any() else np.zeros(1)

@@ -10,19 +10,21 @@ mpc:
   dt: 0.005                        # s, paper control step
   horizon: 25                      # intervals, paper: 25 samples = 0.125 s
   substeps: 1                      # RK4 steps per interval (ours: fastest mode 13.5 1/s)
-  # Stage LSQ weights, fitted with this project's fitting to the published
+  # Stage LSQ weights, fitted together with the neuromuscular timing below to the published
   # FRF readings config/published_frf/happee2017_b8ec_*.csv (Happee et al. 2017 J Biomech 58,
-  # Fig. 5, 0.3-8 Hz eyes closed, a third-party digitisation; see docs/references.md and the
-  # docs/science.md): linearized least squares of log
-  # gain and phase of head pitch and X_RH, default body, five stage and four terminal weights
-  # free, q_upper_pitch held at the paper's 9.5e4 (a common scale leaves the MPC unchanged);
-  # roll/yaw = pitch of the same joint (ours); `fit --published happee2017_b8ec` returns them.
-  # w_qd and wn_qd of the upper joint sit on the search bounds and the upper torque and
-  # terminal weights are not identified (docs/science.md). With the paper's own weights
-  # (config/mpc_paper.yaml) the head responds 50-120x less than people do.
-  w_q: [3.641e+5, 3.641e+5, 3.641e+5, 9.5e+4, 9.5e+4, 9.5e+4]     # 1/rad^2
-  w_qd: [922.4, 922.4, 922.4, 0.46, 0.46, 0.46]                   # s^2/rad^2
-  w_tau: [946.5, 946.5, 946.5, 12.63, 12.63, 12.63]               # 1/(N m)^2
+  # Fig. 5, 0.3-8 Hz eyes closed, a third-party digitisation; see docs/references.md and
+  # docs/science.md, "Neuromuscular timing"): linearized least squares of log gain and phase
+  # of head pitch and X_RH, default body, five stage and four terminal weights free,
+  # q_upper_pitch held at the paper's 9.5e4 (a common scale leaves the MPC unchanged);
+  # roll/yaw = pitch of the same joint (ours); rounded to 4 digits. Made by
+  #   fit --published B8EC --timing --vestibular-delays 5 --out FILE
+  # (cost 0.278; with one sensory delay for joint and trunk at best 0.322). w_qd of the upper
+  # joint and all four terminal weights sit on the search bounds: not identified
+  # (docs/science.md). With the paper's own weights (config/mpc_paper.yaml) the head responds
+  # 50-120x less than people do.
+  w_q: [1.276e+5, 1.276e+5, 1.276e+5, 9.5e+4, 9.5e+4, 9.5e+4]     # 1/rad^2
+  w_qd: [319.9, 319.9, 319.9, 4.6e-4, 4.6e-4, 4.6e-4]             # s^2/rad^2
+  w_tau: [216.0, 216.0, 216.0, 92.83, 92.83, 92.83]               # 1/(N m)^2
   w_head_pitch_world: 0.0          # 1/rad^2, optional head-in-space output, off (ours)
   # LSQ torque reference (ours): gravity = the static torque holding q = 0 against gravity in the
   # current trunk orientation (trunk not accelerating), computed in the preparation. The head CoM
@@ -33,8 +35,8 @@ mpc:
   # joints.
   torque_reference: gravity
   # Terminal LSQ weights (the paper publishes none; fitted with the stage weights above)
-  wn_q: [7.0, 7.0, 7.0, 9.712, 9.712, 9.712]
-  wn_qd: [1.329, 1.329, 1.329, 0.46, 0.46, 0.46]
+  wn_q: [6979.0, 6979.0, 6979.0, 9.712e-3, 9.712e-3, 9.712e-3]
+  wn_qd: [1329.0, 1329.0, 1329.0, 4.6e-4, 4.6e-4, 4.6e-4]
   wn_head_pitch_world: 0.0
   # State bounds on x_1..x_N (paper bounds the pitch angles and rates by the experimental
   # ranges, not published; ours: +-0.5 rad, +-5 rad/s, far beyond the responses, inside the
@@ -73,3 +75,17 @@ mpc:
   # itself always runs the values above unchanged.
   body_scaling: similar
   reference_body: body_50th_male.yaml
+# Neuromuscular timing (s; headneck_plant.neuromuscular, docs/science.md "Neuromuscular
+# timing", sources in docs/references.md), fitted with the weights above within the literature's
+# ranges: the MPC acts on the joint state sensed sensory_delay ago and on the trunk's motion
+# sensed vestibular_delay ago, and predicts over the delays with its own past commands (an
+# efference copy); a command reaches the muscles after motor_delay and builds torque with the
+# first-order activation time constant (deactivation 0: the same). launch_trial gives this file
+# to the plant too (timing_file), so the plant's muscles are the MPC's. Without this section
+# the file is the model without timing (config/mpc_b8ec_untimed_fit.yaml has its weights).
+timing:
+  sensory_delay: 0.015             # joint state (neck proprioception), fitted in 5-35 ms totals
+  motor_delay: 0.010               # fixed: only the total delay with the sensory one is identified
+  activation: 0.040                # on the search bound (10-40 ms)
+  deactivation: 0.0                # 0 = activation
+  vestibular_delay: 0.005          # trunk state and acceleration (vestibular), fitted

@@ -1,11 +1,13 @@
 # MPC weights fitted to the low-bandwidth condition B1EC (Happee et al. 2017, 0.3-1.2 Hz, eyes
-# closed; config/published_frf/happee2017_b1ec_pitch.csv), the counterpart of the default
-# weights of config/mpc.yaml (fitted to B8EC, 0.3-8 Hz): written by
+# closed; config/published_frf/happee2017_b1ec_pitch.csv) for the model without neuromuscular
+# timing, the counterpart of config/mpc_b8ec_untimed_fit.yaml (fitted to B8EC, 0.3-8 Hz):
+# written by
 #   fit --published B1EC --out config/mpc_b1ec_fit.yaml
-# (headneck_analysis.fit_published, default body). Use as mpc_node -p config_file:=<this file>
-# or report --weights <this file>; every other setting is config/mpc.yaml's. What changes
-# between the two conditions: python -m headneck_analysis.modulation --fit B8EC=mpc.yaml
-# --fit B1EC=mpc_b1ec_fit.yaml --out DIR (docs/science.md, "Modulation with bandwidth").
+# (headneck_analysis.fit_published, default body). Use as launch_trial --mpc-config <this file>
+# or report --weights <this file>; every other setting is config/mpc.yaml's (no timing). What
+# changes between the two conditions: python -m headneck_analysis.modulation
+# --fit B8EC=mpc_b8ec_untimed_fit.yaml --fit B1EC=mpc_b1ec_fit.yaml --out DIR
+# (docs/science.md, "Modulation with bandwidth").
 # headneck fit --published result
 # fitted to the published readings happee2017_b1ec_pitch (linearized loop, bounds inactive; head
 #     pitch and X_RH)

@@ -5,7 +5,8 @@
 /**:
   ros__parameters:
     body_file: ''              # '' = the installed body_50th_male.yaml
-    timing_file: ''            # '' = none; YAML with a top-level timing: section (motor path)
+    timing_file: ''            # motor path: YAML with a top-level timing: section (none in it: no
+                               #   delay); '' = the default model's (config/mpc.yaml's timing)
     dt: 0.005                  # s, paper: control step 0.005 s (200 Hz)
     substeps: 2                # RK4 steps per tick (ours; stable on the stiffest (yaw) mode)
     mode: realtime             # realtime | lockstep

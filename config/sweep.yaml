@@ -14,8 +14,10 @@ sweep:
     - ap_0p3_4p0
     - ap_0p3_8p0
   amplitude_scales: [0.5, 1.0]   # ours: the profiles' 0.5 m/s^2 RMS and half of it
-  weight_sets:                   # label: null (mpc.yaml's) | weights YAML | mpc weight fields
-    fitted: null                 # mpc.yaml's: fitted to the published FRFs (the default)
+  # label: null (the MPC settings' weights and timing) | weights YAML (its timing: section,
+  # none = without timing) | mpc weight fields (without timing)
+  weight_sets:
+    fitted: null                 # mpc.yaml's: fitted with its timing to the published FRFs
     paper: {}                    # the paper's weights (weight fields left out keep the paper's)
   duration: 42.0                 # s, ours: fade (2 s) + two 20 s periods of each multisine
   seed: 0                        # case seeds (used with random_phases)

@@ -1,7 +1,8 @@
 """A lockstep trial over topics (launch_trial, four processes) reproduces the in-process offline
 loop (headneck_analysis.simulator) with the same profile, body and MPC settings to round-off:
-with the default settings and with neuromuscular timing (``--mpc-config`` of the timed fit:
-the MPC's delayed senses and efference copy, the plant's motor path).
+with the default settings (their neuromuscular timing: the MPC's delayed senses and efference
+copy, the plant's motor path), the timed fit with one sensory delay and the fit without timing
+(``--mpc-config``).
 
 The only difference between the two is transport: the MPC node rebuilds the trunk state from
 /trunk/odom (rpy -> quaternion -> rpy, ~1e-16 rad) and every value crosses CDR as float64
@@ -16,6 +17,7 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import pytest
@@ -40,8 +42,8 @@ DT_NS = 5_000_000
 TOL = 1e-9          # see the module docstring
 
 
-def _offline(n: int, config: str):
-    settings = load_mpc_settings(config_path(config, 'headneck_mpc'))
+def _offline(n: int, config: Optional[str]):
+    settings = load_mpc_settings(config_path(config or 'mpc.yaml', 'headneck_mpc'))
     # as the MPC node in lockstep: no feedback time budget (the plant waits)
     settings = replace(settings, feedback_budget_ms=math.inf)
     controller = make_rti(settings, prediction_dynamics(settings))
@@ -50,9 +52,12 @@ def _offline(n: int, config: str):
     return simulate(controller, plant_dyn, d, SimulationSettings()), d
 
 
-@pytest.mark.parametrize('config', ['mpc.yaml', 'mpc_b8ec_timing_fit.yaml',
-                                    'mpc_b8ec_vestibular_fit.yaml'])
+@pytest.mark.parametrize('config', [None, 'mpc_b8ec_timing_fit.yaml',
+                                    'mpc_b8ec_untimed_fit.yaml'],
+                         ids=['default', 'timing_fit', 'untimed_fit'])
 def test_lockstep_trial_reproduces_the_offline_loop(tmp_path, config):
+    # default: no --mpc-config, the launcher gives the MPC's mpc.yaml (with its timing) to the
+    # plant as its timing_file; the others through --mpc-config
     n = int(round(DURATION / 0.005))
     bag_dir = tmp_path / 'bag'
     res, d = _offline(n, config)     # first: it compiles what the MPC node then finds cached
@@ -60,8 +65,9 @@ def test_lockstep_trial_reproduces_the_offline_loop(tmp_path, config):
     r = subprocess.run([sys.executable, '-m', 'headneck_bringup.launcher', '--stack',
                         str(ROOT / 'config' / 'stack.yaml'), '--mode', 'lockstep',
                         '--profile', PROFILE, '--duration', str(DURATION), '--bag-dir',
-                        str(bag_dir), '--no-progress', '--mpc-config',
-                        str(config_path(config, 'headneck_mpc'))],
+                        str(bag_dir), '--no-progress',
+                        *(['--mpc-config', str(config_path(config, 'headneck_mpc'))]
+                          if config else [])],
                        env=ros_test_env(), capture_output=True, text=True, timeout=170)
     assert r.returncode == 0, r.stdout + r.stderr
     speed = re.search(r'speed-up x([0-9.]+)', r.stdout)

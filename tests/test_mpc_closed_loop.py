@@ -1,7 +1,9 @@
 """Workspace-level closed loops: the MPC with the plant's tick core and the player's profiles.
 
 No ROS: headneck_plant.plant.PlantLoop (the core the plant node runs) ticks in lockstep with
-the RTI controller on perturbation_player profiles, as the stack does over topics.
+the RTI controller of config/mpc.yaml (with its neuromuscular timing: the timed controller, the
+plant's motor path the same timing) on perturbation_player profiles, as the stack does over
+topics.
 """
 
 from dataclasses import replace
@@ -18,7 +20,7 @@ from headneck_plant.plant import PlantLoop
 from perturbation_player.signals import load_profile
 from headneck_mpc.ocp import load_mpc_settings, prediction_dynamics
 from headneck_mpc.simulate import run_closed_loop
-from headneck_mpc.solver import RtiController
+from headneck_mpc.timed import make_rti
 
 pytestmark = pytest.mark.unit
 
@@ -34,11 +36,11 @@ def settings():
 
 @pytest.fixture(scope='module')
 def rti(settings):
-    return RtiController(settings, prediction_dynamics(settings))
+    return make_rti(settings, prediction_dynamics(settings))
 
 
-def _plant_loop_run(ctrl, body, d, backend='casadi'):
-    loop = PlantLoop(body, PlantSettings(backend=backend))
+def _plant_loop_run(ctrl, body, d, timing, backend='casadi'):
+    loop = PlantLoop(body, PlantSettings(backend=backend, timing=timing))
     xs = [loop.x.copy()]
     for k, dk in enumerate(d):
         stamp = k * DT_NS
@@ -57,11 +59,12 @@ def test_plant_loop_core_with_rti_reproduces_the_offline_simulator(rti, settings
     body = load_body(default_body_path())
     d = load_profile('ap_0p3_4p0').samples(0.005)[400:800]     # 2 s after the fade-in
     rti.reset()
-    loop, xs = _plant_loop_run(rti, body, d)
+    loop, xs = _plant_loop_run(rti, body, d, settings.timing)
     assert loop.deadline_misses == 0 and loop.perturbation_misses == 0
     assert loop.failure is None
     rti.reset()
-    ref = run_closed_loop(rti, prediction_dynamics(settings), np.zeros(24), d)
+    ref = run_closed_loop(rti, prediction_dynamics(settings), np.zeros(24), d,
+                          timing=settings.timing)
     np.testing.assert_allclose(xs, ref.x, rtol=0, atol=1e-12)
 
 
@@ -79,9 +82,9 @@ def test_mpc_with_its_own_body_model_stabilizes_a_different_plant(settings, tmp_
     s = replace(settings, body_file=str(body_file))
     dyn = prediction_dynamics(s)
     assert dyn.body.head.mass == pytest.approx(small.head.mass)
-    ctrl = RtiController(s, dyn)
+    ctrl = make_rti(s, dyn)
     d = load_profile('ap_0p3_8p0').samples(0.005)[400:1000]
-    loop, xs = _plant_loop_run(ctrl, load_body(default_body_path()), d)
+    loop, xs = _plant_loop_run(ctrl, load_body(default_body_path()), d, s.timing)
     assert loop.failure is None and ctrl.stats.fallbacks == 0
     pitch = np.array([loop.dynamics.head_kinematics(x)['angles'][0] for x in xs])
     assert 1e-4 < np.max(np.abs(pitch)) < 0.2

@@ -3,7 +3,8 @@
 Lockstep: the plant node (mode lockstep, publishes /clock) and the MPC node (use_sim_time) run
 as processes in a fresh DDS domain; the test node plays the perturbation player (publishes d_k
 stamped t_k for every state). The trajectory must reproduce the offline closed loop
-(headneck_mpc.simulate with the same compiled controller) to round-off.
+(headneck_mpc.simulate with the same compiled controller and the plant's motor path: both
+nodes' default neuromuscular timing) to round-off.
 """
 
 from dataclasses import replace
@@ -30,7 +31,7 @@ from headneck_plant.integrator import IntegratorSettings
 from headneck_mpc.mpc_node import PREDICTION_QOS
 from headneck_mpc.ocp import load_mpc_settings, prediction_dynamics
 from headneck_mpc.simulate import run_closed_loop
-from headneck_mpc.solver import RtiController
+from headneck_mpc.timed import make_rti
 
 pytestmark = pytest.mark.process
 
@@ -58,7 +59,7 @@ def controller_settings():
 def offline(controller_settings):
     """The same controller in-process (also builds the C cache before the node starts)."""
     dyn = prediction_dynamics(controller_settings)
-    return RtiController(replace(controller_settings, feedback_budget_ms=1e9), dyn), dyn
+    return make_rti(replace(controller_settings, feedback_budget_ms=1e9), dyn), dyn
 
 
 @pytest.fixture
@@ -174,7 +175,8 @@ def test_mpc_node_answers_the_plant_node_in_lockstep(env, offline, tmp_path: Pat
     x0[:6] = Q0
     rti.reset()
     ref = run_closed_loop(rti, dyn, x0, np.array([perturbation(k) for k in range(N_TICKS)]),
-                          integrator=IntegratorSettings(0.005, 2))
+                          integrator=IntegratorSettings(0.005, 2),
+                          timing=rti.settings.timing)     # the plant node's default
     q = np.array([probe.states[k * DT_NS].position for k in range(N_TICKS + 1)])
     u = np.array([probe.commands[k * DT_NS].effort for k in range(N_TICKS)])
     # Round-off only: the trunk state crosses the wire as a quaternion (rpy round trip) and the
@@ -187,8 +189,10 @@ def test_mpc_node_answers_the_plant_node_in_lockstep(env, offline, tmp_path: Pat
     assert int(diag['answered']) >= N_TICKS
     assert int(diag['fallback_shifted']) == 0 and int(diag['fallback_zero']) == 0
     assert float(diag['feedback_ms_p50']) > 0
-    # the bounds never bind here: every tick answered by the Riccati feedback, no HPIPM QP
-    assert int(diag['qp_ticks']) == 0 and int(diag['bound_active_ticks']) == 0
+    # HPIPM only where a bound would bind: measured on one of the 201 ticks with the default
+    # (timed) model, on none with the weights fitted without timing; every other tick answered
+    # by the Riccati feedback
+    assert int(diag['qp_ticks']) == int(diag['bound_active_ticks']) <= 1
     assert probe.predictions and len(probe.predictions[-1].points) == 26
 
 

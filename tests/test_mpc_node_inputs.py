@@ -21,6 +21,7 @@ from std_msgs.msg import Float64MultiArray
 from headneck_common.conventions import JOINT_NAMES, N_STATE
 from headneck_common.messages import (
     joint_state_message, ns_to_stamp, stamp_to_ns, trunk_odometry_message)
+from headneck_common.resources import config_path
 from headneck_common.testing import ros_test_env
 from headneck_mpc.mpc_node import MpcNode
 from headneck_plant.policy_msg import policy_from_message
@@ -44,11 +45,12 @@ class Commands:
         self.efforts.append(list(msg.effort))
 
 
-def _node(monkeypatch, lockstep: bool):
+def _node(monkeypatch, lockstep: bool, config: str = ''):
     env = ros_test_env()
     for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
         monkeypatch.setenv(k, env[k])
-    rclpy.init(args=['--ros-args', '-p', f'use_sim_time:={str(lockstep).lower()}'])
+    extra = ['-p', f'config_file:={config_path(config, "headneck_mpc")}'] if config else []
+    rclpy.init(args=['--ros-args', '-p', f'use_sim_time:={str(lockstep).lower()}', *extra])
     n = MpcNode()
     n.pub_cmd = Commands()
     return n
@@ -71,6 +73,14 @@ def node(monkeypatch):
 @pytest.fixture
 def realtime_node(monkeypatch):
     n = _node(monkeypatch, lockstep=False)
+    yield n
+    _close(n)
+
+
+@pytest.fixture(params=['', 'mpc_b8ec_untimed_fit.yaml'], ids=['default', 'untimed'])
+def realtime_any(monkeypatch, request):
+    """A real-time node with the default settings (timed) or the delay-free fit."""
+    n = _node(monkeypatch, lockstep=False, config=request.param)
     yield n
     _close(n)
 
@@ -181,11 +191,14 @@ class Policies:
         self.policies.append(policy_from_message(msg))
 
 
-def test_realtime_policy_follows_each_command(realtime_node):
+def test_realtime_policy_follows_each_command(realtime_any):
     """After each solve the policy of that solve, stamped with the state solved for, covering
     policy_steps steps with its first row (the compact policy, policy_rows 1) and the MPC's
-    torque bounds; its u_0 is the command (inside the bounds here)."""
-    n = realtime_node
+    torque bounds; its u_0 is the command (inside the bounds here). The delay-free MPC's
+    policy has feedback gains; the timed MPC's is its plan without them (headneck_mpc.timed:
+    the plan's feedback acts on the MPC's own predicted state, which the plant does not
+    have)."""
+    n = realtime_any
     n.pub_policy = Policies()
     fresh = _grid(n.get_clock().now().nanoseconds) + 40 * DT_NS
     n._on_accel(accel(fresh))
@@ -201,7 +214,7 @@ def test_realtime_policy_follows_each_command(realtime_node):
     np.testing.assert_array_equal(p.tau_min, lo)
     np.testing.assert_array_equal(p.tau_max, hi)
     np.testing.assert_allclose(p.u[0], n.pub_cmd.efforts[-1], atol=1e-12)
-    assert np.any(p.K != 0.0)
+    assert np.any(p.K != 0.0) == n.settings.timing.is_zero
 
 
 def test_lockstep_publishes_no_policy(node):

@@ -89,9 +89,12 @@ def run_realtime_trial(d: Path, trial_launcher,
     cmds = [s for s, _ in topics['/headneck/torque_cmd'] if s >= n.t0_ns]
     assert len(cmds) == len(set(cmds)) and set(cmds) <= states, out
     misses = int(n.plant_number('deadline_misses'))
+    # (with a motor delay of n_m ticks, the plant's diagnostics' motor_delay_s, tick k applies
+    # the command stamped t_{k-n_m}: before t0, the command that answered x_0's copies)
+    n_m = int(round(n.plant_number('motor_delay_s') / 0.005))
     # a tick answered on time applied a recorded command (its count is checked below against
     # the ticks marked 'fresh')
-    assert ticks - misses <= n.from_t0['/headneck/torque_cmd'], n
+    assert ticks - misses <= n.from_t0['/headneck/torque_cmd'] + n_m, n
     # perturbation: one sample per grid tick, stamps strictly increasing on the dt grid
     acc = [s for s, _ in topics['/trunk/accel']]
     assert all(b > a for a, b in zip(acc, acc[1:])) and all(s % DT_NS == 0 for s in acc)
@@ -107,7 +110,9 @@ def run_realtime_trial(d: Path, trial_launcher,
     grid = [n.t0_ns + k * DT_NS for k in range(ticks)]
     assert set(status) <= set(grid) and 'fresh' not in status.values(), n
     fresh = set(grid) - set(status)
-    assert len(fresh) == ticks - misses and fresh <= set(cmds), n
+    lag = n_m * DT_NS
+    answered = set(cmds) | {n.t0_ns - k * DT_NS for k in range(1, n_m + 1)}
+    assert len(fresh) == ticks - misses and {s - lag for s in fresh} <= answered, n
     assert n.tick_sources.get('fresh') == ticks - misses, n
     policy = sum(v == 'policy' for v in status.values())
     assert policy == int(n.plant_number('policy_ticks')), n
@@ -151,7 +156,7 @@ def test_realtime_trial_head_lost(tmp_path, trial_launcher):
     accounts for every tick."""
     def freeze_mpc(launch, pids: Dict[str, int]) -> None:
         assert launch.wait_line('running', 60), launch.text
-        mpc = pids['headneck_mpc.mpc_node']
+        mpc = launch.children(NODE_MODULES)['headneck_mpc.mpc_node']
         time.sleep(0.5)
         os.kill(mpc, signal.SIGSTOP)
         try:

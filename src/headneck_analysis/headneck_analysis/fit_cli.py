@@ -122,8 +122,9 @@ def _run(args: argparse.Namespace) -> int:
         extra = data_bounds(trials)
         mpc_config = write_mpc_config(
             extra, args.out.with_suffix('.mpc.yaml'), args.mpc_config,
-            f'MPC settings of fit --bounds-from-data: {args.mpc_config or "mpc.yaml"} with '
-            'the pitch bounds of the fitted trials (Eq. 1)')
+            'MPC settings of fit --bounds-from-data: '
+            f'{args.mpc_config or "mpc.yaml without timing"} with the pitch bounds of the '
+            'fitted trials (Eq. 1)')
     res = fit(trials, settings, checkpoint=args.checkpoint, progress=not args.quiet,
               mpc_config=mpc_config)
     lines = [f'fitted to {", ".join(str(p) for p in args.trials)}',

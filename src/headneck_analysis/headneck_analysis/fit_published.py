@@ -232,15 +232,17 @@ def fit_published(readings: Sequence[PublishedFrf], model: LinearModel, horizon:
 
 def fit_model(mpc_config: Optional[Path] = None, body: Optional[Path] = None,
               timing_ok: bool = False) -> Tuple[object, object, LinearModel]:
-    """(MPC settings of ``mpc_config`` (default mpc.yaml), the Dynamics of ``body`` (default
-    the settings'), their LinearModel at the settings' dt and substeps): what every
-    ``fit --published`` variant fits on. Settings with a ``timing:`` section are refused
-    unless ``timing_ok`` (a fit without timing would not fit the controller they describe)."""
+    """(MPC settings of ``mpc_config`` (default mpc.yaml without its timing, with the weights
+    fitted without timing: the start of every fit), the Dynamics of ``body`` (default the
+    settings'), their LinearModel at the settings' dt and substeps): what every
+    ``fit --published`` variant fits on. A ``mpc_config`` with a ``timing:`` section is
+    refused unless ``timing_ok`` (a fit without timing would not fit the controller it
+    describes)."""
     from headneck_analysis.mpc_adapter import default_settings
     from headneck_plant.dynamics import Dynamics
     from headneck_plant.neuromuscular import refuse_timing
     from headneck_plant.model import load_body
-    mpc = default_settings(mpc_config)
+    mpc = default_settings(mpc_config, timed=False)
     if not timing_ok:
         refuse_timing(mpc.timing, str(mpc_config), 'the settings have a timing: section; fit '
                       'the timing with the weights (--timing) or start from settings without '

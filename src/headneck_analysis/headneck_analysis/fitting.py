@@ -137,8 +137,9 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
         confirm: callable(weights, trials) -> {trial: {signal: VAF}} for the nonlinear
             confirmation (default :func:`confirm_nonlinear` when settings.confirm, which also
             fills ``vaf_fast_vs_nonlinear``).
-        mpc_config: MPC settings YAML (default the installed config/mpc.yaml): dt, horizon,
-            substeps, torque reference and body of the controllers the fit builds.
+        mpc_config: MPC settings YAML (default the installed config/mpc.yaml without its
+            timing): dt, horizon, substeps, torque reference and body of the controllers the
+            fit builds.
 
     Raises:
         FitConfigError: the model or the fit's torque reference disagrees with the MPC
@@ -146,7 +147,7 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
     """
     from headneck_analysis.mpc_adapter import default_settings
     t_start = time.perf_counter()
-    mpc = default_settings(mpc_config)
+    mpc = default_settings(mpc_config, timed=False)
     horizon = mpc.horizon if horizon is None else horizon
     if not settings.timing:
         refuse_timing(mpc.timing, str(mpc_config), 'the MPC settings have a timing: section; '

@@ -48,7 +48,8 @@ from headneck_common.conventions import (
     HEAD_SIGNALS, JOINT_NAMES, N_BASE_INPUT, N_JOINT_STATE, N_PERTURBATION, N_Q, N_STATE,
     STATE_P_BASE, STATE_V_BASE)
 from headneck_plant.dynamics import Dynamics, resting_base_input
-from headneck_mpc.ocp import MpcSettings, PAPER_WEIGHTS  # noqa: F401 (PAPER_WEIGHTS re-exported)
+from headneck_mpc.ocp import PAPER_WEIGHTS  # noqa: F401 (re-exported)
+from headneck_mpc.settings import UNTIMED_WEIGHTS
 from headneck_plant.integrator import rk4
 
 WEIGHT_VECTORS: Tuple[Tuple[str, str], ...] = (
@@ -129,11 +130,13 @@ def paper_weights() -> MpcWeights:
 
 
 def default_weights() -> MpcWeights:
-    """The MPC's default weights: those of ``headneck_mpc.ocp.MpcSettings()`` (= config/mpc.yaml,
-    fitted to the published FRFs), so the linear path and the nonlinear MPC default agree."""
-    s = MpcSettings()
-    return MpcWeights(tuple(s.w_q) + tuple(s.w_qd), tuple(s.w_tau),
-                      tuple(s.wn_q) + tuple(s.wn_qd))
+    """The default weights of the delay-free MPC: ``headneck_mpc.settings.UNTIMED_WEIGHTS``
+    (config/mpc_b8ec_untimed_fit.yaml, fitted to the published FRFs for the model without
+    neuromuscular timing); the linear MPC here has no timing, so the default MPC's own
+    weights, fitted with its timing, are not its default."""
+    w = UNTIMED_WEIGHTS
+    return MpcWeights(tuple(w['w_q']) + tuple(w['w_qd']), tuple(w['w_tau']),
+                      tuple(w['wn_q']) + tuple(w['wn_qd']))
 
 
 @dataclass(frozen=True)

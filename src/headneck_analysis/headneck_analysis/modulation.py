@@ -9,9 +9,10 @@ acceleration -(K_b C_bd)[i, 0] (N m per m/s^2, + = pitch torque of the accelerat
 and the modes of the closed anterior-posterior loop (the states trunk x acceleration reaches):
 natural frequency (Hz) and damping ratio of each pole, from s = ln(z) / dt.
 
-``python -m headneck_analysis.modulation --fit B8EC=mpc.yaml --fit B1EC=mpc_b1ec_fit.yaml
---out DIR`` writes ``DIR/modulation.md`` (the table) and ``DIR/modulation.png`` (stiffness,
-damping and the slowest mode per fit).
+``python -m headneck_analysis.modulation --fit B8EC=mpc_b8ec_untimed_fit.yaml
+--fit B1EC=mpc_b1ec_fit.yaml --out DIR`` writes ``DIR/modulation.md`` (the table) and
+``DIR/modulation.png`` (stiffness, damping and the slowest mode per fit); both fits are of the
+model without timing (the modulation analysis is the delay-free MPC's feedback).
 """
 
 import argparse

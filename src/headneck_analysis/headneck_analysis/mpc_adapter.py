@@ -39,21 +39,34 @@ def weight_fields(weights: MpcWeights) -> Dict[str, List[float]]:
     return {name: list(v[6 * i:6 * i + 6]) for i, name in enumerate(WEIGHT_FIELDS)}
 
 
-def default_settings(mpc_config: Optional[Path] = None) -> Any:
-    """MpcSettings from ``mpc_config`` or the installed/dev config mpc.yaml.
+def default_settings(mpc_config: Optional[Path] = None, timed: bool = True) -> Any:
+    """MpcSettings from ``mpc_config`` or the installed/dev config mpc.yaml. ``timed`` False
+    (only without ``mpc_config``): mpc.yaml without its neuromuscular timing and with the
+    weights fitted for that model (``headneck_mpc.settings.UNTIMED_WEIGHTS``), the default of
+    every delay-free controller.
 
     Raises:
         FileNotFoundError: the MPC settings file is missing (named).
     """
     from headneck_common.resources import config_path
     from headneck_mpc.ocp import load_mpc_settings
+    from headneck_mpc.settings import UNTIMED_WEIGHTS
     if mpc_config is not None:
         return load_mpc_settings(mpc_config)
     try:
         path = config_path('mpc.yaml', 'headneck_mpc')
     except FileNotFoundError as exc:
         raise FileNotFoundError(f'MPC settings mpc.yaml (package headneck_mpc): {exc}') from exc
-    return load_mpc_settings(path)
+    settings = load_mpc_settings(path)
+    return settings if timed else replace(settings, timing=NeuromuscularTiming(),
+                                          **UNTIMED_WEIGHTS)
+
+
+def file_timing(path: Union[str, Path]) -> NeuromuscularTiming:
+    """The neuromuscular timing a weights or settings file describes: its ``timing:`` section,
+    zero without one (as :func:`headneck_mpc.ocp.load_mpc_settings` reads it)."""
+    from headneck_plant.neuromuscular import timing_section
+    return timing_section(path) or NeuromuscularTiming()
 
 
 def linear_spec(settings: Any, weights: Optional[MpcWeights] = None) -> LinearMpcSpec:
@@ -68,12 +81,11 @@ def body_scaled_spec(spec: LinearMpcSpec, dynamics: Dynamics,
                      ) -> Tuple[LinearMpcSpec, Union[float, np.ndarray]]:
     """(spec, torque bound N m) of the linear MPC on ``dynamics``' body: ``spec`` and 20 N m
     (the paper's bound) for the reference body or ``body_scaling: none`` (settings of
-    ``mpc_config``, default the MpcSettings defaults); else the weights scaled by
+    ``mpc_config``, default mpc.yaml's); else the weights scaled by
     :func:`headneck_mpc.body_scaling.settings_for_body` and the bound per joint (6).
     ``body_scaling`` overrides the settings'."""
     from headneck_mpc.body_scaling import settings_for_body
-    from headneck_mpc.ocp import load_mpc_settings, MpcSettings
-    base = MpcSettings() if mpc_config is None else load_mpc_settings(mpc_config)
+    base = default_settings(mpc_config, timed=False)
     base = replace(base, dt=spec.dt, horizon=spec.horizon, substeps=spec.substeps,
                    torque_reference=spec.torque_reference, tau_min=(-20.0,) * 6,
                    tau_max=(20.0,) * 6,
@@ -186,13 +198,19 @@ def data_bounds(trials: Sequence[Any]) -> Dict[str, Any]:
 def write_mpc_config(fields: Mapping[str, Any], path: Union[str, Path],
                      base: Optional[Path] = None, comment: str = '') -> Path:
     """Write an MPC settings YAML: the ``mpc:`` section of ``base`` (default the installed
-    mpc.yaml) with ``fields`` replaced; checked by loading it back (MpcConfigError named)."""
+    mpc.yaml without its timing, with the weights fitted without timing, as
+    ``default_settings(timed=False)``) with ``fields`` replaced; checked by loading it back
+    (MpcConfigError named)."""
     from headneck_common.resources import config_path
     from headneck_mpc.ocp import load_mpc_settings
+    from headneck_mpc.settings import UNTIMED_WEIGHTS
     src = Path(base) if base is not None else config_path('mpc.yaml', 'headneck_mpc')
     tree = load_yaml(src)
     if not isinstance(tree, dict) or not isinstance(tree.get('mpc'), dict):
         raise UserInputError(f'{src}: missing top-level mapping "mpc"')
+    if base is None:
+        tree.pop('timing', None)
+        tree['mpc'].update({k: list(v) for k, v in UNTIMED_WEIGHTS.items()})
     tree['mpc'].update(fields)   # body_file is looked up in the config, wherever this is
     path = Path(path)
     head = ''.join(f'# {line}\n' for line in comment.splitlines())

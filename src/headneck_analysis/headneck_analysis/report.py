@@ -226,12 +226,11 @@ def published_report(published: Sequence[PublishedFrf], out: Path,
                      weights: Optional[Path] = None) -> Path:
     """``published.png`` and ``published.md`` in ``out``: the linearized FRF of the MPC of
     config/mpc.yaml with each body of ``bodies`` (None: the MPC settings' body; ``weights``
-    YAML overrides the weights and its ``timing:`` section, if any, the timing) against the
-    readings, gain and phase of every head signal in one figure; the table gives gains and
-    phases at :data:`F_REPORT` (readings interpolated, log-log). A body whose closed loop is
-    unstable is listed as such (no curve)."""
-    from headneck_analysis.mpc_adapter import load_weights_yaml
-    from headneck_plant.neuromuscular import timing_section
+    YAML overrides the weights and its ``timing:`` section the timing, zero without one)
+    against the readings, gain and phase of every head signal in one figure; the table gives
+    gains and phases at :data:`F_REPORT` (readings interpolated, log-log). A body whose
+    closed loop is unstable is listed as such (no curve)."""
+    from headneck_analysis.mpc_adapter import file_timing, load_weights_yaml
     signals = ('pitch', 'pitch_rate', 'x_rh', 'v_rh')
     f4, fr = np.asarray(F_REPORT), reading_frequencies(published)
     models = []          # (label, FRF on the grid, at f4 and at fr (or None), why unstable)
@@ -239,7 +238,7 @@ def published_report(published: Sequence[PublishedFrf], out: Path,
         body, own = _body_and_weights(entry)
         wfile = own or weights
         w = load_weights_yaml(wfile) if wfile is not None else None
-        timing = timing_section(wfile) if wfile is not None else None
+        timing = file_timing(wfile) if wfile is not None else None
         label = Path(body).stem if body is not None else 'default body'
         if own is not None:
             label += f' ({Path(own).stem})'

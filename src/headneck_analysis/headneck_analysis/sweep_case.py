@@ -50,21 +50,24 @@ class _BodyTools:
             self.imu.function = compiled(self.imu.function)
         except CodegenError:
             pass   # no C compiler: the VM evaluates the same function (slower, same numbers)
-        self.controllers: Dict[Tuple[Optional[str], Optional[str]], Tuple[Any, Any]] = {}
+        self.controllers: Dict[Tuple[Any, ...], Tuple[Any, Any]] = {}
 
-    def controller(self, mpc_config_yaml: Optional[str], body_scaling: Optional[str] = None
-                   ) -> Tuple[Any, Any]:
+    def controller(self, mpc_config_yaml: Optional[str], body_scaling: Optional[str] = None,
+                   timing: Optional[Any] = None) -> Tuple[Any, Any]:
         """(RTI controller, its MPC settings before the body scaling) for an MPC settings
-        text (None: mpc.yaml) and a ``body_scaling`` override (None: the settings')."""
-        key = (mpc_config_yaml, body_scaling)
+        text (None: mpc.yaml), a ``body_scaling`` override and a neuromuscular ``timing``
+        (None: the settings')."""
+        key = (mpc_config_yaml, body_scaling, timing)
         if key not in self.controllers:
             from headneck_analysis.mpc_adapter import default_settings
             from headneck_analysis.simulator import make_controller
             ctrl = _with_mpc_file(mpc_config_yaml, lambda p: make_controller(
-                'rti', self.dynamics, None, p, body_scaling=body_scaling))
+                'rti', self.dynamics, None, p, body_scaling=body_scaling, timing=timing))
             base = _with_mpc_file(mpc_config_yaml, default_settings)
             if body_scaling is not None:
                 base = replace(base, body_scaling=body_scaling)
+            if timing is not None:
+                base = replace(base, timing=timing)
             self.controllers[key] = (ctrl, base)
             BUILDS['controllers'] += 1
         return self.controllers[key]
@@ -192,7 +195,7 @@ def run_case(case: Case, reuse: bool = True) -> CaseOutput:
     d = samples[:n_samples(prof, case.duration)] * case.amplitude
     if reuse:
         tools = _tools(case.body_model)
-        ctrl, base = tools.controller(case.mpc_config_yaml, case.body_scaling)
+        ctrl, base = tools.controller(case.mpc_config_yaml, case.body_scaling, case.timing)
         if case.weights_value is not None:
             base = replace(base, **{k: tuple(v) for k, v in
                                     weight_fields(case.weights_value).items()})
@@ -203,7 +206,8 @@ def run_case(case: Case, reuse: bool = True) -> CaseOutput:
     else:
         tools = _BodyTools(case.body_model)
         ctrl = _with_mpc_file(case.mpc_config_yaml, lambda p: make_controller(
-            'rti', tools.dynamics, case.weights_value, p, body_scaling=case.body_scaling))
+            'rti', tools.dynamics, case.weights_value, p, body_scaling=case.body_scaling,
+            timing=case.timing))
         plant = None
     if case.kill_marker:
         _kill_once(case.kill_marker)
@@ -215,7 +219,8 @@ def run_case(case: Case, reuse: bool = True) -> CaseOutput:
     a, b = _window(prof, n)
     bg = max(a, min(b, good))
     body = case.body_model
-    imu = tools.imu.evaluate(res.x[:good], res.u[:good], d[:good]) if good else None
+    tau = res.u if res.applied is None else res.applied     # the torque the joints felt
+    imu = tools.imu.evaluate(res.x[:good], tau[:good], d[:good]) if good else None
     row: Dict[str, Any] = {
         'case_id': case.case_id, 'body': case.body, 'sex': body.subject.sex,
         'stature_m': body.subject.stature, 'body_mass_kg': body.subject.body_mass,

@@ -37,6 +37,9 @@ class Case:
         amplitude: scale of the perturbation d (all six channels).
         weights: weight-set label.
         weights_value: MPC weights (MpcWeights), or None for the MPC settings' own.
+        timing: the neuromuscular timing of the weight set (a weights YAML's ``timing:``
+            section, zero without one or for weight fields: weights fitted without timing run
+            without it), or None for the MPC settings' own (with their own weights).
         seed: case seed (module docstring).
         random_phases: draw the multisine phases from ``seed`` (else the profile's own).
         duration: s, crop of the profile, or None (the whole profile).
@@ -61,6 +64,7 @@ class Case:
     mpc_config_yaml: Optional[str] = None
     kill_marker: Optional[str] = None
     body_scaling: Optional[str] = None
+    timing: Optional[Any] = None
 
     @property
     def case_id(self) -> str:
@@ -123,18 +127,21 @@ def _body(path: Path, name: str, spec: Any) -> Any:
         raise _err(path, name, str(exc)) from None
 
 
-def _weights(path: Path, name: str, spec: Any) -> Optional[MpcWeights]:
+def _weights(path: Path, name: str, spec: Any) -> Tuple[Optional[MpcWeights], Any]:
+    """(weights, timing) of a weight set: (None, None) for the settings' own; a weights file's
+    ``timing:`` section (zero without one); zero timing for weight fields."""
     from headneck_analysis.mpc_adapter import (
-        load_weights_yaml, WEIGHT_FIELDS, weights_from_fields)
+        file_timing, load_weights_yaml, WEIGHT_FIELDS, weights_from_fields)
+    from headneck_plant.neuromuscular import NeuromuscularTiming, TimingConfigError
     if spec is None:
-        return None
+        return None, None
     if isinstance(spec, str):
         file = _resolve(path.parent, spec)
         if file is None:
             raise _err(path, name, f'{spec}: no such weights file')
         try:
-            return load_weights_yaml(file)
-        except (ValueError, OSError, yaml.YAMLError) as exc:
+            return load_weights_yaml(file), file_timing(file)
+        except (ValueError, OSError, yaml.YAMLError, TimingConfigError) as exc:
             raise _err(path, name, str(exc)) from None
     if not isinstance(spec, Mapping):
         raise _err(path, name, f'expected null, a weights YAML file or a mapping of '
@@ -144,7 +151,7 @@ def _weights(path: Path, name: str, spec: Any) -> Optional[MpcWeights]:
             raise _err(path, f'{name}.{key}', f'unknown weight field (allowed: '
                        f'{", ".join(WEIGHT_FIELDS)})')
     try:
-        return weights_from_fields(spec, where=name)
+        return weights_from_fields(spec, where=name), NeuromuscularTiming()
     except ValueError as exc:      # UserInputError is one: named <name>.<field>
         raise SweepConfigError(f'{path}: {exc}') from None
 
@@ -263,9 +270,9 @@ def load_grid(path: Path) -> Grid:
             raise _err(path, name, f'{refs[k].t.size} samples at {DT} s, the cases need {need}')
     scaling, pairs = _scaling(path, top, bodies, weights)
     cases = [Case(b, body, p, text, a, w, wv, case_seed(seed, p), random_phases, duration,
-                  mpc_yaml, body_scaling='none' if pairs else scaling)
+                  mpc_yaml, body_scaling='none' if pairs else scaling, timing=wt)
              for b, body in bodies.items() for p, (text, _) in profiles.items()
-             for a in scales for w, wv in weights.items() if not pairs or w == b]
+             for a in scales for w, (wv, wt) in weights.items() if not pairs or w == b]
     return Grid(path, tuple(cases), refs)
 
 

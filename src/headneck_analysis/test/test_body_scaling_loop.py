@@ -14,7 +14,7 @@ from headneck_analysis.linearized import LinearModel, LinearMpcSpec
 from headneck_analysis.mpc_adapter import body_scaled_spec, weights_from_settings
 from headneck_common.conventions import N_JOINT_STATE
 from headneck_mpc.body_scaling import settings_for_body, upright_model
-from headneck_mpc.settings import MpcSettings, paper_settings
+from headneck_mpc.settings import MpcSettings, paper_settings, untimed_settings
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.model import load_body
 
@@ -70,13 +70,19 @@ def test_scaled_loop_keeps_the_reference_damping_and_relative_frequency(name):
     assert abs(roll[1] - REF_ROLL[1]) < ROLL_ZETA_TOL, (roll, REF_ROLL)
 
 
-def test_unscaled_default_weights_do_not_carry_over():
-    # What the rule is for: as given, the p95 male's loop is unstable (measured spectral
-    # radius 1.015) and the p05 female's slowest mode 3x the reference's relative frequency
-    # (measured 1.73 against 0.574: a stiff head, 0.03x the readings).
+def test_unscaled_weights_do_not_carry_over():
+    # What the rule is for: as given, the weights fitted without timing leave the p95 male's
+    # loop unstable (measured spectral radius 1.015) and the p05 female's slowest mode at 3x
+    # the reference's relative frequency (measured 1.73 against 0.574: a stiff head, 0.03x the
+    # readings). The default weights, fitted with timing, keep the p95 male stable here
+    # (0.996) but move the p05 female's slowest mode to 1.96x the reference's (2.10 against
+    # 1.07).
     p95, p05 = (load_body(CONFIG / f'{n}.yaml') for n in ('body_p95_male', 'body_p05_female'))
-    assert _modes(p95, MpcSettings())[2] > 1.0
-    assert _modes(p05, MpcSettings())[0][0] > 2.0 * REF_PITCH[0]
+    u = untimed_settings()
+    assert _modes(p95, u)[2] > 1.0
+    assert _modes(p05, u)[0][0] > 2.0 * _modes(REFERENCE, u)[0][0]
+    ratio = _modes(p05, MpcSettings())[0][0] / REF_PITCH[0]
+    assert not 1 / 1.5 < ratio < 1.5, ratio
 
 
 def test_other_weight_sets_scale_too():
@@ -95,7 +101,8 @@ def test_linear_controller_scales_and_leaves_the_reference_alone():
     assert same is spec and tau == 20.0
     body = load_body(CONFIG / 'body_p95_male.yaml')
     scaled, tau = body_scaled_spec(spec, Dynamics(body))
-    s = settings_for_body(replace(MpcSettings(), tau_min=(-20.0,) * 6, tau_max=(20.0,) * 6),
+    s = settings_for_body(replace(untimed_settings(), tau_min=(-20.0,) * 6,
+                                  tau_max=(20.0,) * 6),
                           body, REFERENCE)
     assert scaled.weights == weights_from_settings(s)
     assert np.allclose(tau, s.tau_max) and np.all(tau > 20.0)

@@ -1,5 +1,6 @@
 """``fit --published``: weights fitted to the published FRF readings on the linearized loop
-(headneck_analysis.fit_published). The default weights of config/mpc.yaml are such a fit."""
+(headneck_analysis.fit_published). The weights of config/mpc_b8ec_untimed_fit.yaml (the
+delay-free default) are such a fit."""
 
 from dataclasses import replace
 import json
@@ -14,7 +15,8 @@ from headneck_analysis.fit_published import (
 from headneck_analysis.linearized import LinearModel, paper_weights
 from headneck_analysis.mpc_adapter import weights_from_settings
 from headneck_analysis.published import load_published
-from headneck_mpc.ocp import load_mpc_settings, MpcSettings, prediction_dynamics
+from headneck_mpc.ocp import load_mpc_settings, prediction_dynamics
+from headneck_mpc.settings import untimed_settings
 
 pytestmark = pytest.mark.unit
 
@@ -25,7 +27,7 @@ search bounds: see the fit's at_bounds and docs/science.md)."""
 
 @pytest.fixture(scope='module')
 def problem():
-    s = MpcSettings()
+    s = untimed_settings()
     return load_published('happee2017_b8ec'), LinearModel(prediction_dynamics(s)), s
 
 
@@ -38,7 +40,7 @@ def test_weights_of_sets_roll_and_yaw_with_pitch_and_round_trips():
     np.testing.assert_allclose(theta_of(weights_of(theta)), theta, rtol=1e-12)
 
 
-def test_the_default_weights_are_a_fit_to_the_readings(problem):
+def test_the_untimed_weights_are_a_fit_to_the_readings(problem):
     readings, model, s = problem
     start = weights_from_settings(s)
     res = fit_published(readings, model, s.horizon, s.torque_reference, start,
@@ -47,7 +49,7 @@ def test_the_default_weights_are_a_fit_to_the_readings(problem):
     assert res.cost == pytest.approx(res.start_costs['start'])
     assert res.cost < 0.6                   # measured 0.560 (12 points, log gain + phase)
     got, want = res.weights.as_dict(), start.as_dict()
-    for name in IDENTIFIED:                 # the fit stays where the default is
+    for name in IDENTIFIED:                 # the fit stays where the untimed fit is
         assert got[name] == pytest.approx(want[name], rel=0.05), name
     ratios = [r['gain_ratio'] for r in res.rows]
     assert len(ratios) == 12 and 1 / 1.7 < min(ratios) and max(ratios) < 1.7, ratios
@@ -72,7 +74,7 @@ def test_fit_published_command_writes_loadable_weights(tmp_path, capsys):
     out = tmp_path / 'w.yaml'
     assert fit_main(['--published', 'happee2017_b8ec', '--no-global', '--out', str(out)]) == 0
     s = load_mpc_settings(out)              # a valid MPC settings file
-    assert s.w_q[0] == pytest.approx(MpcSettings().w_q[0], rel=0.05)
+    assert s.w_q[0] == pytest.approx(untimed_settings().w_q[0], rel=0.05)
     summary = json.loads(out.with_suffix('.fit.json').read_text())
     assert summary['cost'] < 0.6 and len(summary['rows']) == 12
     text = capsys.readouterr().out

@@ -125,7 +125,7 @@ def test_published_report_takes_the_timing_of_the_weights_file(tmp_path):
     from headneck_analysis.published import load_published
     from headneck_analysis.report import published_report
     from headneck_common.resources import config_path
-    timed = config_path('mpc_b8ec_vestibular_fit.yaml', 'headneck_mpc')
+    timed = config_path('mpc.yaml', 'headneck_mpc')
     untimed = tmp_path / 'untimed.yaml'
     untimed.write_text(timed.read_text().split('\ntiming:')[0] + '\n')   # its weights only
     readings = load_published('B8EC')
@@ -149,7 +149,7 @@ def test_shipped_timed_fits_run_in_the_nonlinear_loop_as_fitted():
     from headneck_analysis.published import load_published
     from headneck_analysis.timing_confirm import confirm
     from headneck_common.resources import config_path
-    for name in ('mpc_b8ec_timing_fit.yaml', 'mpc_b8ec_vestibular_fit.yaml'):
+    for name in ('mpc_b8ec_timing_fit.yaml', 'mpc.yaml'):
         _check_confirmation(confirm(config_path(name, 'headneck_mpc'), load_published('B8EC')))
 
 
@@ -161,3 +161,21 @@ def _check_confirmation(lines):
     assert float(m.group(1)) < 0.05 and float(m.group(2)) < 3.0, lines[0]
     rows = [line for line in lines if line.startswith('| pitch |') or line.startswith('| x_rh |')]
     assert len(rows) == 12
+
+
+def test_the_default_weights_and_timing_are_the_timed_fit(model):
+    # config/mpc.yaml is fit --published B8EC --timing --vestibular-delays 5 (its header),
+    # rounded to 4 digits: the same fit at its best pair of delays, from the untimed weights
+    # (the fit's start), returns its timing, the weights the readings identify and its cost.
+    from headneck_analysis.mpc_adapter import weights_from_settings
+    from headneck_analysis.published import load_published
+    from headneck_mpc.settings import MpcSettings
+    settings = TimingFitSettings(sensory_delays=(0.015,), vestibular_delays=(0.005,))
+    res = fit_timing(load_published('B8EC'), model, 25, 'gravity', default_weights(), settings)
+    shipped = MpcSettings()
+    for name, v in shipped.timing.as_dict().items():
+        assert getattr(res.timing, name) == pytest.approx(v, abs=1e-6), name
+    assert res.cost == pytest.approx(0.2784, abs=5e-4)
+    got, want = res.weights.as_dict(), weights_from_settings(shipped).as_dict()
+    for name in ('q_lower_pitch', 'qd_lower_pitch', 'tau_lower_pitch', 'tau_upper_pitch'):
+        assert got[name] == pytest.approx(want[name], rel=1e-3), name

@@ -123,6 +123,7 @@ def test_fit_takes_horizon_and_dt_from_the_mpc_config(setup, tmp_path, monkeypat
     import headneck_analysis.fit_objective as fit_objective
     import headneck_analysis.fitting as fitting
     text = config_path('mpc.yaml', 'headneck_mpc').read_text(encoding='utf-8')
+    text = text.split('\ntiming:')[0] + '\n'      # the fit without --timing: no timing
     text = text.replace('horizon: 25', 'horizon: 12').replace('substeps: 1', 'substeps: 2')
     assert 'horizon: 12' in text and 'substeps: 2' in text
     cfg = tmp_path / 'mpc.yaml'

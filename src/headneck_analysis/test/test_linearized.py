@@ -96,8 +96,8 @@ def test_linear_vs_rti_closed_loop(dyn, model):
     # a_x: d^2 tau / dq da_x = -m r_x), while the linear controller on the nonlinear plant
     # matches the linear loop to 0.2 %. At 0.1 m/s^2: tolerance 2 % (ours), measured <= 1 %.
     solver = pytest.importorskip('headneck_mpc.solver')
-    from headneck_mpc.ocp import MpcSettings
-    settings = MpcSettings(feedback_budget_ms=float('inf'))
+    from headneck_mpc.settings import untimed_settings
+    settings = untimed_settings(feedback_budget_ms=float('inf'))
     assert settings.torque_reference == 'gravity'
     ctrl = solver.RtiController(settings, dyn)
     lin = LinearModel(dyn, settings.dt, settings.substeps)
@@ -147,7 +147,8 @@ def test_policy_hessian_matches_converged_mpc(dyn, model):
     from headneck_analysis.linearized import policy_hessian
     from headneck_analysis.mpc_adapter import default_settings, weight_fields
     w = MpcWeights.from_dict(SOFT_SUBJECT)
-    s = replace(default_settings(), feedback_budget_ms=float('inf'), converged_tol=1e-12,
+    s = replace(default_settings(timed=False), feedback_budget_ms=float('inf'),
+                converged_tol=1e-12,
                 **{a: tuple(v) for a, v in weight_fields(w).items()})
     conv = converged.ConvergedController(s, dyn)
 
@@ -174,7 +175,8 @@ def test_second_order_fast_path_matches_rti_over_the_search_box(dyn, model):
     from headneck_analysis.linearized import PAPER_WEIGHTS
     from headneck_analysis.metrics import vaf
     from headneck_analysis.mpc_adapter import rti_controller, weight_fields
-    ctrl = rti_controller(dyn)
+    from headneck_plant.neuromuscular import NeuromuscularTiming
+    ctrl = rti_controller(dyn, timing=NeuromuscularTiming())     # the fast path has none
     d = Multisine(3.0, f_min=0.3, period=10.0, periods=1, rms=0.7, lines=12).samples(0.005)
     d = d[:1000]
     sets = [SOFT_SUBJECT] + [{p: PAPER_WEIGHTS[p] * 10 ** (1.5 * s)

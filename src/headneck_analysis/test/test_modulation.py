@@ -39,7 +39,7 @@ def test_properties_are_the_gain_blocks():
 
 @pytest.mark.parametrize('spec, message', [
     ('B8EC', 'expected NAME=FILE'), ('X=no_such_weights.yaml', 'no such'),
-    ('T=mpc_b8ec_vestibular_fit.yaml', 'without neuromuscular timing'),
+    ('T=mpc.yaml', 'without neuromuscular timing'),
 ])
 def test_bad_fit_exits_2_with_one_line(tmp_path, capsys, spec, message):
     assert modulation.main(['--fit', spec, '--out', str(tmp_path / 'o')]) == 2

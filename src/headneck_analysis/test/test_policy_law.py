@@ -1,13 +1,14 @@
 """Which policy law the plant should follow on a tick without u_k (headneck_plant.policy).
 
-Offline closed loop of ``ap_0p3_4p0`` with the RTI MPC of config/mpc.yaml; at two solves the
-policy is taken and, for the next 24 ticks, evaluated by both laws at the states and base
-inputs the loop then reached. The fresh MPC answers at those ticks are the truth: the receding
-law (row 0 at every step) must stay within 10 % of the torque RMS of them (measured with the
-default weights: 0.011 N m at most against 0.20 N m RMS, 5.6 %; with the paper's weights, which
-move the head 100x less, 4e-4 N m), the plan law (row j, a shrinking horizon) is measured
-0.2-0.4 N m off at j = 10 and 1.4 N m at worst (>100x the receding law), which is why the
-plant's default is the receding law. Deterministic (no clock)."""
+Offline closed loop of ``ap_0p3_4p0`` with the delay-free RTI MPC of
+config/mpc_b8ec_untimed_fit.yaml (the timed MPC's policy is its plan without feedback gains,
+headneck_mpc.timed); at two solves the policy is taken and, for the next 24 ticks, evaluated
+by both laws at the states and base inputs the loop then reached. The fresh MPC answers at
+those ticks are the truth: the receding law (row 0 at every step) must stay within 10 % of the
+torque RMS of them (measured with these weights: 0.011 N m at most against 0.20 N m RMS,
+5.6 %; with the paper's weights, which move the head 100x less, 4e-4 N m), the plan law (row
+j, a shrinking horizon) is measured 0.2-0.4 N m off at j = 10 and 1.4 N m at worst (>100x the
+receding law), which is why the plant's default is the receding law. Deterministic (no clock)."""
 
 from typing import Dict, List, Optional
 
@@ -16,6 +17,7 @@ import pytest
 
 from headneck_analysis.simulator import load_profile, make_controller
 from headneck_common.conventions import N_JOINT_STATE, N_STATE, NS_PER_S, TICK_DT
+from headneck_common.resources import config_path
 from headneck_mpc.simulate import run_closed_loop
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.model import default_body_path, load_body
@@ -35,7 +37,8 @@ class Recording:
     the ticks in TAKEN (for run_closed_loop, the one offline loop)."""
 
     def __init__(self, dyn: Dynamics) -> None:
-        self.inner, self.dyn = make_controller('rti', dyn), dyn
+        untimed = config_path('mpc_b8ec_untimed_fit.yaml', 'headneck_mpc')
+        self.inner, self.dyn = make_controller('rti', dyn, mpc_config=untimed), dyn
         self.xs: List[np.ndarray] = []
         self.bs: List[np.ndarray] = []
         self.policies: Dict[int, Policy] = {}

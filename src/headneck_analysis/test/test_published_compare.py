@@ -165,11 +165,12 @@ def test_roll_rows_are_the_two_roll_joints(default_body):
 def test_model_roll_frf_matches_the_linear_mpc_on_the_nonlinear_plant(default_body):
     # the lateral loop of model_frf (head roll per trunk y acceleration) against the same MPC
     # law driving the nonlinear plant through a small 1 Hz lateral sine, head roll from the
-    # plant's own head kinematics (lock-in over the last 4 s of 8 s)
+    # plant's own head kinematics (lock-in over the last 4 s of 8 s); the linear MPC has no
+    # timing: the settings of the fit without it
     from headneck_analysis.published import model_frf
     from headneck_analysis.simulator import make_controller, simulate
     from headneck_common.resources import config_path
-    cfg = config_path('mpc.yaml', 'headneck_mpc')
+    cfg = config_path('mpc_b8ec_untimed_fit.yaml', 'headneck_mpc')
     dyn = default_body
     dt, f = 0.005, 1.0
     t = np.arange(int(8.0 / dt)) * dt

@@ -70,7 +70,7 @@ def test_cli_weights_file_brings_its_timing(tmp_path, capsys):
     # simulate --weights FILE with a timing: section runs that timing (the linear controller,
     # which has none, refuses it with one line, exit 2)
     from headneck_common.resources import config_path
-    timed = config_path('mpc_b8ec_vestibular_fit.yaml', 'headneck_mpc')
+    timed = config_path('mpc.yaml', 'headneck_mpc')
     out = tmp_path / 'lin.csv'
     assert main(['--profile', 'ap_0p3_4p0', '--duration', '0.1', '--controller', 'linear',
                  '--weights', str(timed), '--out', str(out)]) == 2

@@ -51,6 +51,21 @@ def test_grid_expands_in_order_with_seeds(tmp_path):
     assert len({c.file_name for c in grid.cases}) == len(grid.cases)
 
 
+def test_weight_sets_run_with_the_timing_they_were_fitted_with(tmp_path):
+    # null: the MPC settings' weights and timing; weight fields and a weights file without a
+    # timing: section (fitted without timing): zero timing; a timed file: its own
+    from headneck_mpc.settings import DEFAULT_TIMING
+    sets = {'own': None, 'fields': {'w_q': [1.0] * 6},
+            'untimed': str(CONFIG / 'mpc_b8ec_untimed_fit.yaml'),
+            'timed': str(CONFIG / 'mpc.yaml')}
+    grid = load_grid(_grid(tmp_path, weight_sets=sets, profiles=['step_ap'],
+                           amplitude_scales=[1.0]))
+    timing = {c.weights: c.timing for c in grid.cases}
+    assert timing['own'] is None and timing['timed'] == DEFAULT_TIMING
+    assert timing['fields'].is_zero and timing['untimed'].is_zero
+    assert len({c.key for c in grid.cases}) == len(grid.cases)
+
+
 def test_random_phases_follow_the_seed(tmp_path):
     grid = load_grid(_grid(tmp_path, random_phases=True, profiles=['ap_0p3_2p0']))
     c = grid.cases[0]

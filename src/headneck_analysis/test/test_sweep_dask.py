@@ -71,8 +71,9 @@ def test_dask_equals_serial_retries_killed_worker_and_resumes(grid, tmp_path, ca
         for s, r in zip(serial, res.rows):
             assert _same(s, r) is None, _same(s, r)
         assert res.table.is_file() and all(p.is_file() for p in res.plots)
-        # one body: each worker process built its controller at most once
-        assert all(n <= 1 for n in client.run(process_builds).values())
+        # one body: each worker process built at most one controller per timing (the settings'
+        # own with 'paper': null, none with the soft weight fields)
+        assert all(n <= 2 for n in client.run(process_builds).values())
 
         # resume: everything finished, nothing runs (no cluster started)
         again = run_sweep(cases, out, workers=2, progress=False)

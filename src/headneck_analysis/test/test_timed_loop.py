@@ -2,6 +2,7 @@
 
 from collections import deque
 import copy
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from headneck_analysis.linear_loop import closed_loop
 from headneck_analysis.linearized import default_weights, LinearModel, lq_gain
 from headneck_analysis.timed_loop import lq_gain_activation, timed_closed_loop
 from headneck_common.conventions import N_JOINT_STATE
+from headneck_mpc.settings import DEFAULT_TIMING, MpcSettings, untimed_settings
 from headneck_plant.dynamics import Dynamics
 from headneck_plant.model import default_body_path, load_body
 from headneck_plant.neuromuscular import MotorPath, NeuromuscularTiming
@@ -127,32 +129,36 @@ def test_only_the_total_delay_shapes_the_response(model):
     assert np.max(np.abs(v[:, 2] - a[:, 2]) / np.abs(a[:, 2])) > 1e-2
 
 
-@pytest.mark.parametrize('timing', [
-    NeuromuscularTiming(sensory_delay=0.01, motor_delay=0.005, activation=0.015),
-    NeuromuscularTiming(sensory_delay=0.005, motor_delay=0.005, activation=0.015,
-                        vestibular_delay=0.015),
-], ids=['one_sensory_delay', 'vestibular_delay'])
-def test_nonlinear_timed_mpc_matches_the_linear_timed_loop(timing):
+@pytest.mark.parametrize('base, timing', [
+    (untimed_settings(), NeuromuscularTiming(sensory_delay=0.01, motor_delay=0.005,
+                                             activation=0.015)),
+    (untimed_settings(), NeuromuscularTiming(sensory_delay=0.005, motor_delay=0.005,
+                                             activation=0.015, vestibular_delay=0.015)),
+    (MpcSettings(), DEFAULT_TIMING),
+], ids=['one_sensory_delay', 'vestibular_delay', 'default'])
+def test_nonlinear_timed_mpc_matches_the_linear_timed_loop(base, timing):
     # The nonlinear RTI MPC with timing (headneck_mpc.timed: delayed senses, efference-copy
     # prediction through the joint model, activation states in the OCP) on the nonlinear
     # plant with its motor path, against this linear loop, at a small perturbation (bounds
-    # inactive). Measured at 0.02 m/s^2 rms: 1.7 % (angles, X_RH) and 0.7 % (rates) relative
+    # inactive): the weights fitted without timing with two timings, and the default model.
+    # Measured at 0.02 m/s^2 rms: 1.7 % (angles, X_RH) and 0.7 % (rates) relative
     # rms; the difference grows with the amplitude (5 % / 1.2 % at 0.1 m/s^2) as the untimed
     # loop's does (test_linearized), second-order terms and the start (the nonlinear loop
     # starts its muscles at the first command, this one at the gravity torque). Tolerance 3 %.
     from headneck_analysis.simulator import simulate
     from headneck_analysis.synthetic import Multisine
     from headneck_common.conventions import HEAD_SIGNALS
-    from headneck_mpc.ocp import MpcSettings
+    from headneck_analysis.mpc_adapter import weights_from_settings
     from headneck_mpc.timed import TimedController
-    settings = MpcSettings(feedback_budget_ms=float('inf'), timing=timing)
+    settings = replace(base, feedback_budget_ms=float('inf'), timing=timing)
     dyn = Dynamics(load_body(default_body_path()))
     ctrl = TimedController(settings, dyn, compiled=False)
     d = Multisine(2.0, periods=1, rms=0.02).samples(0.005)[:800]
     res = simulate(ctrl, dyn, d)
     assert res.completed
     lin = LinearModel(dyn, settings.dt, settings.substeps)
-    y = timed_closed_loop(lin, default_weights(), settings.horizon, timing).simulate(d)
+    y = timed_closed_loop(lin, weights_from_settings(settings), settings.horizon,
+                          timing).simulate(d)
     for i, k in enumerate(HEAD_SIGNALS):
         a, b = res.signals[k], y[:, i]
         rel = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)))

@@ -46,13 +46,11 @@ import sys
 from typing import List, Optional
 
 from headneck_bringup.plan import check_perturbation, make_plan, port_problem
-from headneck_bringup.stack import load_stack, Stack, StackError
+from headneck_bringup.stack import load_stack, MPC, PLANT, Stack, StackError
 from headneck_bringup.summary import EXIT_BAD_INPUT, EXIT_OK
 from headneck_bringup.trial import Trial
 from headneck_bringup.vehicle_source import SOURCES, vehicle_source
 
-MPC = 'mpc'
-PLANT = 'plant'
 """Stack node keys that ``--mpc-config`` configures (config/stack.yaml)."""
 
 

@@ -20,9 +20,11 @@ import sys
 from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 from headneck_bringup.stack import (
-    LIVE, load_stack, MAX_PORT, NodeSpec, RECORDER, Stack, StackError, Wire)
+    LIVE, load_stack, MAX_PORT, MPC, NodeSpec, PLANT, RECORDER, Stack, StackError, Wire)
 from headneck_bringup.vehicle_source import use_vehicle_bridge, VehicleSource
 from headneck_common.conventions import RECORDER_READY_TOPIC, START_PERMIT_TOPIC
+from headneck_common.resources import config_path
+from headneck_common.user_input import load_yaml, UserInputError
 
 
 @dataclass
@@ -91,6 +93,35 @@ def node_command(spec: NodeSpec, mode: str, context: Mapping[str, Any],
     return cmd
 
 
+def _params_file_value(spec: NodeSpec, name: str) -> Any:
+    """The value of parameter ``name`` in a node's ROS params file (any node section), or None."""
+    if spec.params_file is None:
+        return None
+    try:
+        tree = load_yaml(spec.params_file, StackError)
+    except UserInputError:
+        return None      # the node itself reports an unreadable params file
+    for section in (tree or {}).values():
+        params = section.get('ros__parameters', {}) if isinstance(section, dict) else {}
+        if isinstance(params, dict) and params.get(name):
+            return params[name]
+    return None
+
+
+def share_mpc_timing(stack: Stack) -> None:
+    """The plant's muscles are the MPC's: a plant without a ``timing_file`` of its own (in the
+    stack's parameters or its params file) gets the MPC's settings file (its ``config_file``,
+    default the installed mpc.yaml) as ``timing_file``, so that both model the neuromuscular
+    timing of one file. In place; nothing without both nodes."""
+    if MPC not in stack.nodes or PLANT not in stack.nodes:
+        return
+    plant = stack.nodes[PLANT]
+    if plant.parameters.get('timing_file') or _params_file_value(plant, 'timing_file'):
+        return
+    cfg = stack.nodes[MPC].parameters.get('config_file')
+    plant.parameters['timing_file'] = str(cfg or config_path('mpc.yaml', 'headneck_mpc'))
+
+
 def make_plan(stack: Stack, mode: Optional[str] = None, duration: Optional[float] = None,
               profile: Optional[str] = None, bag_dir: Optional[Path] = None,
               perturbation_bag: Optional[Path] = None, record: Optional[bool] = None,
@@ -106,6 +137,7 @@ def make_plan(stack: Stack, mode: Optional[str] = None, duration: Optional[float
     ``stack`` is changed so).
     """
     mode = mode or stack.mode
+    share_mpc_timing(stack)
     if vehicle is not None:
         use_vehicle_bridge(stack, vehicle)
         source, spec = 'vehicle', vehicle.imu_topic

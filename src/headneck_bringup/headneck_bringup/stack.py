@@ -50,6 +50,8 @@ from headneck_bringup.proc_watch import WarmStartSettings
 
 MODES = ('realtime', 'lockstep')
 RECORDER = 'recorder'
+MPC = 'mpc'
+PLANT = 'plant'
 """Key of the implicit recorder node in :attr:`Stack.nodes`."""
 LIVE = 'live'
 """Key of the live view node (launcher ``--live``; :attr:`Stack.live`)."""

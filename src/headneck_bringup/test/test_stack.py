@@ -45,6 +45,28 @@ def test_shipped_stack_parses_and_plans_both_modes(tmp_path):
     assert 'use_sim_time:=true' in lock.commands[RECORDER]
 
 
+def test_the_plant_takes_the_mpc_settings_file_as_its_timing(tmp_path):
+    # one neuromuscular timing for controller and muscles: the plant's timing_file is the
+    # MPC's settings file (the installed mpc.yaml, or its config_file), unless set
+    from headneck_common.resources import config_path
+    st = load_stack(CONFIG / 'stack.yaml')
+    plant = make_plan(st, duration=1.0, bag_dir=tmp_path / 'a').commands['plant']
+    assert f'timing_file:={config_path("mpc.yaml", "headneck_mpc")}' in plant
+    st = load_stack(CONFIG / 'stack.yaml')
+    st.nodes['mpc'].parameters['config_file'] = '/x/mine.yaml'
+    plant = make_plan(st, duration=1.0, bag_dir=tmp_path / 'b').commands['plant']
+    assert 'timing_file:=/x/mine.yaml' in plant
+    st.nodes['plant'].parameters['timing_file'] = '/x/muscles.yaml'
+    plant = make_plan(st, duration=1.0, bag_dir=tmp_path / 'c').commands['plant']
+    assert 'timing_file:=/x/muscles.yaml' in plant and 'timing_file:=/x/mine.yaml' not in plant
+    params = tmp_path / 'plant.yaml'
+    params.write_text("/**:\n  ros__parameters:\n    timing_file: /x/own.yaml\n")
+    st = load_stack(CONFIG / 'stack.yaml')
+    st.nodes['plant'].params_file = params
+    plant = make_plan(st, duration=1.0, bag_dir=tmp_path / 'd').commands['plant']
+    assert not any(a.startswith('timing_file:=') for a in plant)   # its params file's
+
+
 def test_shipped_stack_runs_the_sickness_node_off_the_tick_cpu(tmp_path):
     st = load_stack(CONFIG / 'stack.yaml')
     spec = st.nodes['sickness']

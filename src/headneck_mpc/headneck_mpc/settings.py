@@ -11,18 +11,30 @@ re-exports every name of this module.
 from dataclasses import dataclass, fields, replace
 import math
 from pathlib import Path
-from typing import Any, Dict, Mapping, Tuple, Union
+from typing import Any, Dict, Mapping, Optional, Tuple, Union
 
 import numpy as np
 
 from headneck_common.conventions import JOINT_NAMES, N_Q, TICK_DT
 from headneck_common.user_input import load_yaml, UserInputError
-from headneck_plant.neuromuscular import (
-    NeuromuscularTiming, timing_from_dict, TimingConfigError)
+from headneck_plant.neuromuscular import (  # noqa: F401 (DEFAULT_TIMING re-exported)
+    DEFAULT_TIMING, NeuromuscularTiming, timing_from_dict, TimingConfigError)
 
 WEIGHT_FIELDS = ('w_q', 'w_qd', 'w_tau', 'w_head_pitch_world', 'wn_q', 'wn_qd',
                  'wn_head_pitch_world')
 """MpcSettings fields that are run-time parameters of the compiled controller."""
+
+
+UNTIMED_WEIGHTS: Dict[str, Tuple[float, ...]] = {
+    'w_q': (3.641e5, 3.641e5, 3.641e5, 9.5e4, 9.5e4, 9.5e4),
+    'w_qd': (922.4, 922.4, 922.4, 0.46, 0.46, 0.46),
+    'w_tau': (946.5, 946.5, 946.5, 12.63, 12.63, 12.63),
+    'wn_q': (7.0, 7.0, 7.0, 9.712, 9.712, 9.712),
+    'wn_qd': (1.329, 1.329, 1.329, 0.46, 0.46, 0.46),
+}
+"""The weights fitted to the same B8EC readings for the model without timing
+(config/mpc_b8ec_untimed_fit.yaml): the default of every delay-free controller (linear,
+converged, the fits without ``--timing``), :func:`untimed_settings`."""
 
 
 class MpcConfigError(UserInputError):
@@ -48,8 +60,9 @@ class MpcSettings:
             h |lambda| = 0.07, far inside RK4's stability limit of 2.8; each substep doubles
             the preparation time. The plant integrates with its own setting (2).
         w_q: stage weights of the joint angles, 1/rad^2. Default: the weights fitted to the
-            published FRFs (config/mpc.yaml gives the fit; docs/science.md, "Default
-            weights"); the paper's own fit (lower pitch 7.4e3, upper pitch 9.5e4, and the
+            published FRFs with :data:`DEFAULT_TIMING` (config/mpc.yaml gives the fit;
+            docs/science.md, "Default weights"; without timing :data:`UNTIMED_WEIGHTS`); the
+            paper's own fit (lower pitch 7.4e3, upper pitch 9.5e4, and the
             rates and torques below) is config/mpc_paper.yaml, :data:`PAPER_WEIGHTS`.
             Roll and yaw ours: equal to the pitch weight of the same joint.
         w_qd: stage weights of the joint rates, s^2/rad^2 (paper: 1.0e4, 4.6e3).
@@ -113,21 +126,23 @@ class MpcSettings:
         reference_body: the body file the weights and torque bounds are set for (found like
             ``body_file``; default: the body the default weights were fitted to).
         timing: the neuromuscular timing the controller models (s; the file's top-level
-            ``timing:`` section, :mod:`headneck_plant.neuromuscular`): zero (default) is the
-            model without delays or activation; otherwise :mod:`headneck_mpc.timed` (sensed
-            state delayed, efference-copy prediction, activation states in the OCP).
+            ``timing:`` section, :mod:`headneck_plant.neuromuscular`). Default
+            :data:`DEFAULT_TIMING`, for which the default weights are fitted;
+            :mod:`headneck_mpc.timed` models it (sensed state delayed, efference-copy
+            prediction, activation states in the OCP). Zero timing is the model without
+            delays or activation (:func:`untimed_settings`).
     """
 
     body_file: str = 'body_50th_male.yaml'
     dt: float = TICK_DT
     horizon: int = 25
     substeps: int = 1
-    w_q: Tuple[float, ...] = _six(3.641e5, 3.641e5, 3.641e5, 9.5e4, 9.5e4, 9.5e4)
-    w_qd: Tuple[float, ...] = _six(922.4, 922.4, 922.4, 0.46, 0.46, 0.46)
-    w_tau: Tuple[float, ...] = _six(946.5, 946.5, 946.5, 12.63, 12.63, 12.63)
+    w_q: Tuple[float, ...] = _six(1.276e5, 1.276e5, 1.276e5, 9.5e4, 9.5e4, 9.5e4)
+    w_qd: Tuple[float, ...] = _six(319.9, 319.9, 319.9, 4.6e-4, 4.6e-4, 4.6e-4)
+    w_tau: Tuple[float, ...] = _six(216.0, 216.0, 216.0, 92.83, 92.83, 92.83)
     w_head_pitch_world: float = 0.0
-    wn_q: Tuple[float, ...] = _six(7.0, 7.0, 7.0, 9.712, 9.712, 9.712)
-    wn_qd: Tuple[float, ...] = _six(1.329, 1.329, 1.329, 0.46, 0.46, 0.46)
+    wn_q: Tuple[float, ...] = _six(6979.0, 6979.0, 6979.0, 9.712e-3, 9.712e-3, 9.712e-3)
+    wn_qd: Tuple[float, ...] = _six(1329.0, 1329.0, 1329.0, 4.6e-4, 4.6e-4, 4.6e-4)
     wn_head_pitch_world: float = 0.0
     q_min: Tuple[float, ...] = _six(-0.5, -math.inf, -math.inf, -0.5, -math.inf, -math.inf)
     q_max: Tuple[float, ...] = _six(0.5, math.inf, math.inf, 0.5, math.inf, math.inf)
@@ -150,7 +165,7 @@ class MpcSettings:
     qp_backend: str = 'riccati'
     body_scaling: str = 'similar'
     reference_body: str = 'body_50th_male.yaml'
-    timing: NeuromuscularTiming = NeuromuscularTiming()
+    timing: NeuromuscularTiming = DEFAULT_TIMING
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -278,7 +293,14 @@ def paper_settings(**changes: Any) -> MpcSettings:
     qd = _six(*[p['qd_lower_pitch']] * 3, *[p['qd_upper_pitch']] * 3)
     tau = _six(*[p['tau_lower_pitch']] * 3, *[p['tau_upper_pitch']] * 3)
     return replace(MpcSettings(), **{'w_q': q, 'w_qd': qd, 'w_tau': tau, 'wn_q': q,
-                                     'wn_qd': qd, **changes})
+                                     'wn_qd': qd, 'timing': NeuromuscularTiming(), **changes})
+
+
+def untimed_settings(**changes: Any) -> MpcSettings:
+    """The default settings without neuromuscular timing, with the weights fitted for that model
+    (:data:`UNTIMED_WEIGHTS`), plus ``changes``."""
+    return replace(MpcSettings(), **{**UNTIMED_WEIGHTS, 'timing': NeuromuscularTiming(),
+                                     **changes})
 
 
 def _parse_number(v: Any, where: str) -> float:
@@ -294,8 +316,10 @@ def _parse_number(v: Any, where: str) -> float:
     return float(v)
 
 
-def settings_from_dict(tree: Mapping[str, Any], where: str = 'mpc') -> MpcSettings:
-    """Build :class:`MpcSettings` from a mapping (the ``mpc:`` section of a YAML file).
+def settings_from_dict(tree: Mapping[str, Any], where: str = 'mpc',
+                       base: Optional[MpcSettings] = None) -> MpcSettings:
+    """Build :class:`MpcSettings` from a mapping (the ``mpc:`` section of a YAML file): the
+    fields given replace those of ``base`` (None: ``MpcSettings()``).
 
     Unknown keys are errors (a typo must not silently fall back to a default).
     """
@@ -339,13 +363,16 @@ def settings_from_dict(tree: Mapping[str, Any], where: str = 'mpc') -> MpcSettin
         else:
             kwargs[key] = _parse_number(value, path)
     try:
-        return MpcSettings(**kwargs)
+        return replace(MpcSettings() if base is None else base, **kwargs)
     except MpcConfigError as exc:
         raise MpcConfigError(f'{where}: {exc}') from exc
 
 
 def load_mpc_settings(path: Union[str, Path]) -> MpcSettings:
-    """Load the ``mpc:`` section of a YAML file (e.g. config/mpc.yaml).
+    """Load the ``mpc:`` section of a YAML file (e.g. config/mpc.yaml) and its top-level
+    ``timing:`` section. A file without ``timing:`` is the model without neuromuscular timing:
+    the fields it does not give are those of :func:`untimed_settings` (the weights fitted
+    without timing); with ``timing:`` those of ``MpcSettings()``.
 
     Raises:
         MpcConfigError: the file cannot be read or is not YAML, missing section, unknown field
@@ -355,9 +382,9 @@ def load_mpc_settings(path: Union[str, Path]) -> MpcSettings:
     tree = load_yaml(path, MpcConfigError)
     if not isinstance(tree, Mapping) or 'mpc' not in tree:
         raise MpcConfigError(f'{path}: missing top-level section "mpc"')
-    settings = settings_from_dict(tree['mpc'], where=f'{path}: mpc')
     timing = load_timing_section(tree, path)
-    return settings if timing.is_zero else replace(settings, timing=timing)
+    base = MpcSettings() if 'timing' in tree else untimed_settings()
+    return replace(settings_from_dict(tree['mpc'], f'{path}: mpc', base), timing=timing)
 
 
 def load_timing_section(tree: Mapping[str, Any], path: Union[str, Path]) -> NeuromuscularTiming:

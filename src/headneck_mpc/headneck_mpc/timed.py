@@ -126,6 +126,10 @@ class TimedController:
         """The inner controller's statistics."""
         return self.inner.stats
 
+    @stats.setter
+    def stats(self, value: ControllerStats) -> None:
+        self.inner.stats = value
+
     @property
     def last_solution(self) -> Optional[Tuple[np.ndarray, np.ndarray]]:
         """(X (N+1, nx), U (N, 6)) of the last good step, from the predicted state."""

@@ -13,7 +13,7 @@ from headneck_common.resources import config_path
 from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
 from headneck_mpc.background import PREPARE_LATE_MS, PreparationThread, PrepareWaits, THREAD_NAME
 from headneck_mpc.ocp import load_mpc_settings, prediction_dynamics
-from headneck_mpc.solver import RtiController
+from headneck_mpc.timed import make_rti
 
 pytestmark = pytest.mark.unit
 
@@ -84,7 +84,7 @@ def test_threaded_preparation_gives_the_inline_results():
     dyn = prediction_dynamics(settings)
     runs = []
     for threaded in (False, True):
-        ctrl = RtiController(settings, dyn)
+        ctrl = make_rti(settings, dyn)
         worker = PreparationThread(ctrl.prepare) if threaded else None
         plant = PlantIntegrator(dyn, IntegratorSettings(settings.dt, 4))
         x = np.zeros(24)

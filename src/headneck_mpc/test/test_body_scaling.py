@@ -9,7 +9,8 @@ import pytest
 from headneck_mpc.body_scaling import (
     _pitch_step, body_scale, BodyScalingError, dominant_pole, pitch_poles, settings_for_body,
     similarity, upright_model)
-from headneck_mpc.settings import MpcConfigError, MpcSettings, settings_from_dict
+from headneck_mpc.settings import (
+    MpcConfigError, MpcSettings, settings_from_dict, untimed_settings)
 from headneck_plant.model import load_body, scale_body
 
 pytestmark = pytest.mark.unit
@@ -42,10 +43,11 @@ def test_geometric_scaling_gives_m_g_l_torques_and_the_length_time_scale():
     assert sim.time ** 2 == pytest.approx(kl, rel=1e-9)
 
 
-def test_similarity_is_exact_when_time_scales_too():
+@pytest.mark.parametrize('s, moved', [(MpcSettings(), 0.03), (untimed_settings(), 0.05)],
+                         ids=['default', 'untimed'])
+def test_similarity_is_exact_when_time_scales_too(s, moved):
     # With dt (and so the horizon) scaled by c the similar body's pitch loop has the
     # reference's poles in units of its own omega_0: what the horizon correction is for.
-    s = MpcSettings()
     body = load_body(CONFIG / 'body_p95_male.yaml')
     up, up_r = upright_model(body), upright_model(REFERENCE)
     sim = similarity(up, up_r)
@@ -54,7 +56,9 @@ def test_similarity_is_exact_when_time_scales_too():
     s_c = replace(sim.apply(s), dt=s.dt * sim.time)
     timed = dominant_pole(pitch_poles(_pitch_step(body, up, s_c.dt, 1), s_c)) / up.omega0
     assert abs(timed - ref) < 1e-3 * abs(ref)
-    assert abs(fixed - ref) > 0.05 * abs(ref)       # the fixed horizon alone moves it
+    # the fixed horizon alone moves it (measured: by 11.9 % of the pole with the untimed
+    # weights, 4.1 % with the default's)
+    assert abs(fixed - ref) > moved * abs(ref)
 
 
 @pytest.mark.parametrize('name', ['body_p05_female', 'body_p50_male', 'body_p95_male',

@@ -9,6 +9,7 @@ import pytest
 
 from headneck_mpc.ocp import (
     MpcConfigError, MpcSettings, PITCH_JOINTS, prediction_dynamics, settings_from_dict)
+from headneck_mpc.settings import untimed_settings
 from headneck_mpc.simulate import run_closed_loop
 from headneck_mpc.solver import RtiController
 from perturbation_player.signals import load_profile
@@ -16,7 +17,7 @@ from perturbation_player.signals import load_profile
 pytestmark = pytest.mark.unit
 
 DT = 0.005
-BASE = replace(MpcSettings(), feedback_budget_ms=math.inf)
+BASE = replace(untimed_settings(), feedback_budget_ms=math.inf)
 """No time budget: a loaded test machine must not change the results."""
 
 

@@ -14,6 +14,7 @@ from headneck_mpc.ocp import (
     gravity_torque, load_mpc_settings, lsq_functions, MpcConfigError, MpcSettings, NU, NX,
     ode_jacobian, OcpLayout, paper_settings, prediction_dynamics, rk4_sensitivities,
     settings_from_dict)
+from headneck_mpc.settings import untimed_settings, UNTIMED_WEIGHTS
 
 pytestmark = pytest.mark.unit
 
@@ -33,13 +34,21 @@ def _random_point(dyn, seed):
 
 def test_defaults_are_the_published_fit_and_the_files_match():
     s = MpcSettings()
-    # The default weights: fitted to the published FRFs (config/mpc.yaml), pitch DoF = 0, 3.
-    assert (s.w_q[0], s.w_q[3]) == (3.641e5, 9.5e4)
-    assert (s.wn_q[0], s.wn_q[3]) == (7.0, 9.712)
+    # The default weights and timing: fitted together to the published FRFs (config/mpc.yaml),
+    # pitch DoF = 0, 3.
+    assert (s.w_q[0], s.w_q[3]) == (1.276e5, 9.5e4)
+    assert (s.wn_q[0], s.wn_q[3]) == (6979.0, 9.712e-3)
+    assert (s.timing.sensory_delay, s.timing.motor_delay, s.timing.activation,
+            s.timing.vestibular_delay) == (0.015, 0.010, 0.040, 0.005)
     assert s.tau_min == (-20.0,) * 6 and s.tau_max == (20.0,) * 6
     assert (s.dt, s.horizon) == (0.005, 25)
     assert s.pitch_bounds == 'config'
     assert load_mpc_settings(config_path('mpc.yaml', 'headneck_mpc')) == s
+    # The weights fitted without timing (config/mpc_b8ec_untimed_fit.yaml): the delay-free
+    # default, also what a file without a timing: section starts from
+    u = untimed_settings()
+    assert u.timing.is_zero and (u.w_q[0], u.wn_q[0]) == (3.641e5, 7.0)
+    assert load_mpc_settings(config_path('mpc_b8ec_untimed_fit.yaml', 'headneck_mpc')) == u
     # The paper's section 3 fitted weights (docs/references.md): config/mpc_paper.yaml
     p = paper_settings()
     assert (p.w_q[0], p.w_q[3]) == (7.4e3, 9.5e4)
@@ -47,6 +56,18 @@ def test_defaults_are_the_published_fit_and_the_files_match():
     assert (p.w_tau[0], p.w_tau[3]) == (3.0e2, 9.8e1)
     assert p.wn_q == p.w_q and p.wn_qd == p.w_qd
     assert load_mpc_settings(config_path('mpc_paper.yaml', 'headneck_mpc')) == p
+
+
+def test_a_file_without_a_timing_section_is_the_untimed_model(tmp_path):
+    f = tmp_path / 'short.yaml'
+    f.write_text('mpc:\n  horizon: 30\n', encoding='utf-8')
+    s = load_mpc_settings(f)
+    assert s.horizon == 30 and s.timing.is_zero
+    assert all(getattr(s, k) == v for k, v in UNTIMED_WEIGHTS.items())
+    f.write_text('mpc:\n  horizon: 30\ntiming:\n  sensory_delay: 0.02\n', encoding='utf-8')
+    s = load_mpc_settings(f)
+    assert s.timing.sensory_delay == 0.02 and s.timing.motor_delay == 0.0
+    assert s.w_q == MpcSettings().w_q and s.horizon == 30
 
 
 @pytest.mark.parametrize('tree, field', [

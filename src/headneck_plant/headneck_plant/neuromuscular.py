@@ -129,6 +129,15 @@ def timing_from_dict(tree: Mapping[str, Any], where: str = 'timing',
     return timing
 
 
+DEFAULT_TIMING = NeuromuscularTiming(sensory_delay=0.015, motor_delay=0.010, activation=0.040,
+                                     vestibular_delay=0.005)
+"""The default model's neuromuscular timing, s (config/mpc.yaml's ``timing:`` section, for
+which its weights are fitted to the B8EC readings within the literature's ranges:
+docs/science.md, "Neuromuscular timing"; docs/references.md): joint state sensed 15 ms late,
+trunk motion 5 ms, motor delay 10 ms, activation 40 ms (deactivation = activation). The
+plant node's muscles when it is given no ``timing_file``, the MPC's (``MpcSettings()``)."""
+
+
 def refuse_timing(timing: Optional[NeuromuscularTiming], where: str, why: str,
                   error: type = TimingConfigError) -> None:
     """Raise ``error`` (a UserInputError subclass: one line, exit 2) as ``<where>: timing:

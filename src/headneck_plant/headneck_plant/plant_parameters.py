@@ -15,7 +15,7 @@ from headneck_common.conventions import (
 from headneck_common.node import ParameterSpec
 from headneck_plant.integrator import IntegratorSettings
 from headneck_plant.loop_settings import PlantSettings
-from headneck_plant.neuromuscular import load_timing_file, NeuromuscularTiming
+from headneck_plant.neuromuscular import DEFAULT_TIMING, load_timing_file
 from headneck_plant.policy import POLICY_LAWS, RECEDING
 
 MODES = ('realtime', 'lockstep')
@@ -31,8 +31,9 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
     ParameterSpec(
         'timing_file', '',
         'YAML file whose top-level timing: section (s) gives the motor delay and muscle '
-        'activation between a command and the joint torque (e.g. the MPC settings file of a '
-        'timed fit); empty = none: the command is the torque of its tick',
+        'activation between a command and the joint torque (the MPC settings file: '
+        'launch_trial passes it); a file without the section: none, the command is the '
+        "torque of its tick; empty = the default model's (DEFAULT_TIMING, config/mpc.yaml's)",
         'string'),
     ParameterSpec(
         'dt', TICK_DT,
@@ -189,7 +190,8 @@ def plant_settings(values: Mapping[str, Any], t0_ns: int) -> PlantSettings:
     """The loop's settings from the (checked) parameter values; tick 0 stamped ``t0_ns``.
 
     backend ``auto`` asks for the compiled step (the node falls back to casadi if compiling
-    fails). A ``timing_file`` is read here (a bad one raises TimingConfigError naming it)."""
+    fails). A ``timing_file`` is read here (a bad one raises TimingConfigError naming it;
+    none: :data:`headneck_plant.neuromuscular.DEFAULT_TIMING`, the MPC node's default)."""
     return PlantSettings(
         integrator=IntegratorSettings(values['dt'], values['substeps']),
         lockstep=values['mode'] == 'lockstep',
@@ -202,4 +204,4 @@ def plant_settings(values: Mapping[str, Any], t0_ns: int) -> PlantSettings:
         command_max_age=values['command_max_age'], imu=values['imu'],
         policy_law=values['policy_law'],
         timing=load_timing_file(values['timing_file']) if values['timing_file']
-        else NeuromuscularTiming())
+        else DEFAULT_TIMING)

@@ -178,7 +178,13 @@ def weightless_body(tmp_path: Path) -> Path:
 
 
 def start_plant(env, tmp_path: Path, params: dict):
+    """The plant node without a motor path (a timing_file without a timing: section: the
+    command is the torque of its tick, what these checks compare), unless ``params`` set one."""
     log = tmp_path / 'plant.log'
+    if 'timing_file' not in params:
+        untimed = tmp_path / 'no_timing.yaml'
+        untimed.write_text('mpc: {}\n', encoding='utf-8')
+        params = {**params, 'timing_file': str(untimed)}
     proc = start_node(MODULE, ros_args(params), env=env, log=log)
     return proc, log
 

@@ -6,7 +6,8 @@ import pytest
 from headneck_common.conventions import N_STATE
 from headneck_plant.integrator import IntegratorSettings, PlantIntegrator
 from headneck_plant.loop_settings import PlantSettings
-from headneck_plant.neuromuscular import MotorPath, NeuromuscularTiming, TimingConfigError
+from headneck_plant.neuromuscular import (
+    DEFAULT_TIMING, MotorPath, NeuromuscularTiming, TimingConfigError)
 from headneck_plant.plant import PlantLoop
 from headneck_plant.plant_parameters import PARAMETERS, plant_settings
 from headneck_plant.policy import FRESH
@@ -69,7 +70,9 @@ def test_timing_file_parameter(tmp_path):
                  'activation: 0.03}\n')
     s = plant_settings(_values(timing_file=str(f)), 0)
     assert s.timing == NeuromuscularTiming(0.015, 0.005, 0.03)
-    assert plant_settings(_values(), 0).timing.is_zero
+    assert plant_settings(_values(), 0).timing == DEFAULT_TIMING    # the MPC node's default
+    f.write_text('mpc: {horizon: 25}\n')                # no timing: section: none
+    assert plant_settings(_values(timing_file=str(f)), 0).timing.is_zero
     f.write_text('timing: {motor_delay: -0.005}\n')
     with pytest.raises(TimingConfigError, match=r'mpc_timed.yaml: timing: timing.motor_delay'):
         plant_settings(_values(timing_file=str(f)), 0)

@@ -102,7 +102,8 @@ def ride(d: np.ndarray, body: Optional[Path] = None, progress: bool = False,
     dyn = Dynamics(load_body(body or default_body_path()))
     res = offline_loop(dyn, d, progress)
     n = res.stopped_at if res.stopped_at is not None else res.t.size
-    return occupant_of(dyn, res.t[:n], res.x[:n], res.u[:n], res.d[:n], res.completed,
+    tau = res.u if res.applied is None else res.applied   # with a motor path: its output
+    return occupant_of(dyn, res.t[:n], res.x[:n], tau[:n], res.d[:n], res.completed,
                        res.real_time_factor, speed, facing)
 
 
