@@ -62,13 +62,6 @@ def default_settings(mpc_config: Optional[Path] = None, timed: bool = True) -> A
                                           **UNTIMED_WEIGHTS)
 
 
-def file_timing(path: Union[str, Path]) -> NeuromuscularTiming:
-    """The neuromuscular timing a weights or settings file describes: its ``timing:`` section,
-    zero without one (as :func:`headneck_mpc.ocp.load_mpc_settings` reads it)."""
-    from headneck_plant.neuromuscular import timing_section
-    return timing_section(path) or NeuromuscularTiming()
-
-
 def linear_spec(settings: Any, weights: Optional[MpcWeights] = None) -> LinearMpcSpec:
     """The linear MPC matching ``settings`` (dt, horizon, substeps, weights, torque reference)."""
     return LinearMpcSpec(dt=settings.dt, horizon=settings.horizon, substeps=settings.substeps,

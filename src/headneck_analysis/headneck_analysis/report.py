@@ -230,7 +230,8 @@ def published_report(published: Sequence[PublishedFrf], out: Path,
     against the readings, gain and phase of every head signal in one figure; the table gives
     gains and phases at :data:`F_REPORT` (readings interpolated, log-log). A body whose
     closed loop is unstable is listed as such (no curve)."""
-    from headneck_analysis.mpc_adapter import file_timing, load_weights_yaml
+    from headneck_analysis.mpc_adapter import load_weights_yaml
+    from headneck_plant.neuromuscular import load_timing_file
     signals = ('pitch', 'pitch_rate', 'x_rh', 'v_rh')
     f4, fr = np.asarray(F_REPORT), reading_frequencies(published)
     models = []          # (label, FRF on the grid, at f4 and at fr (or None), why unstable)
@@ -238,7 +239,7 @@ def published_report(published: Sequence[PublishedFrf], out: Path,
         body, own = _body_and_weights(entry)
         wfile = own or weights
         w = load_weights_yaml(wfile) if wfile is not None else None
-        timing = file_timing(wfile) if wfile is not None else None
+        timing = load_timing_file(wfile) if wfile is not None else None
         label = Path(body).stem if body is not None else 'default body'
         if own is not None:
             label += f' ({Path(own).stem})'

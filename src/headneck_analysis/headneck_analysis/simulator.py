@@ -234,10 +234,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 def _run(args: argparse.Namespace) -> int:
     from headneck_analysis.mpc_adapter import load_weights_yaml
     from headneck_plant.model import default_body_path, load_body
-    from headneck_analysis.mpc_adapter import file_timing
+    from headneck_plant.neuromuscular import load_timing_file
     dyn = Dynamics(load_body(args.body or default_body_path()))
     weights = load_weights_yaml(args.weights) if args.weights else None
-    timing = file_timing(args.weights) if args.weights else None   # zero: an untimed fit
+    timing = load_timing_file(args.weights) if args.weights else None   # zero: an untimed fit
     if args.profile:
         prof = load_profile(args.profile)
         d = prof.samples(0.005)

@@ -131,8 +131,9 @@ def _weights(path: Path, name: str, spec: Any) -> Tuple[Optional[MpcWeights], An
     """(weights, timing) of a weight set: (None, None) for the settings' own; a weights file's
     ``timing:`` section (zero without one); zero timing for weight fields."""
     from headneck_analysis.mpc_adapter import (
-        file_timing, load_weights_yaml, WEIGHT_FIELDS, weights_from_fields)
-    from headneck_plant.neuromuscular import NeuromuscularTiming, TimingConfigError
+        load_weights_yaml, WEIGHT_FIELDS, weights_from_fields)
+    from headneck_plant.neuromuscular import (
+        load_timing_file, NeuromuscularTiming, TimingConfigError)
     if spec is None:
         return None, None
     if isinstance(spec, str):
@@ -140,7 +141,7 @@ def _weights(path: Path, name: str, spec: Any) -> Tuple[Optional[MpcWeights], An
         if file is None:
             raise _err(path, name, f'{spec}: no such weights file')
         try:
-            return load_weights_yaml(file), file_timing(file)
+            return load_weights_yaml(file), load_timing_file(file)
         except (ValueError, OSError, yaml.YAMLError, TimingConfigError) as exc:
             raise _err(path, name, str(exc)) from None
     if not isinstance(spec, Mapping):
