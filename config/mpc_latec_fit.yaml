@@ -1,11 +1,11 @@
 # MPC weights with the roll weights fitted to the lateral condition LatEC (Happee et al. 2023,
 # lateral seat perturbation, eyes closed, 0.12-4 Hz head roll;
 # config/published_frf/happee2023_latec_roll.csv; frame and lateral sign not verified, see
-# docs/references.md): pitch and yaw weights are config/mpc.yaml's (fitted to B8EC), so the
-# anterior-posterior response is the default's. Written by
+# docs/references.md), without timing: pitch and yaw weights are those fitted to B8EC without
+# timing (config/mpc_b8ec_untimed_fit.yaml). Written by
 #   fit --published LatEC --out config/mpc_latec_fit.yaml
-# (headneck_analysis.fit_lateral, default body). Use as mpc_node -p config_file:=<this file> or
-# simulate/report --weights <this file>; every other setting is config/mpc.yaml's.
+# (headneck_analysis.fit_lateral, default body). Use as launch_trial --mpc-config <this file>
+# (MPC and plant without timing) or simulate/report --weights <this file>.
 # headneck fit --published (head roll) result
 # fitted to the published head-roll readings happee2023_latec_roll (linearized loop, bounds
 #     inactive; roll weights only, pitch and yaw as the start)

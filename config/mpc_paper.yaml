@@ -3,7 +3,7 @@
 # config/mpc.yaml, which are fitted to published FRFs because with these the head responds
 # 50-120x less than people do (docs/science.md "Default weights and the magnitude people show").
 # Roll/yaw = pitch of the same joint and terminal = stage weights are ours (the paper gives
-# neither). Every other setting is config/mpc.yaml's. Use: mpc_node -p config_file:=<this file>,
+# neither). Every other setting is config/mpc.yaml's. Use: launch_trial --mpc-config <this file>,
 # simulate/fit --mpc-config, or a stack's mpc params_file.
 mpc:
   w_q: [7.4e+3, 7.4e+3, 7.4e+3, 9.5e+4, 9.5e+4, 9.5e+4]       # 1/rad^2

@@ -3,7 +3,7 @@
 #   fit --published happee2017_b8ec --body config/body_two_rod.yaml --out
 #       config/mpc_two_rod_fit.yaml
 # (headneck_analysis.fit_published; the paper's weights and the default body's do not stabilise
-# this body). Use together with the body: mpc_node -p config_file:=<this file> (body_file below)
+# this body). Use together with the body: launch_trial --mpc-config <this file> (body_file below)
 # and the plant's body_file: body_two_rod.yaml; report --body config/body_two_rod.yaml:<this file>.
 # Every other setting is config/mpc.yaml's. reference_body names the body the weights were fitted
 # for, so they run as given with it and are scaled (mpc.body_scaling) for any other body.

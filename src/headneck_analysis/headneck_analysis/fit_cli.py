@@ -28,9 +28,9 @@ from headneck_common.user_input import run_cli, UserInputError
 
 
 def res_timing(res):
-    """The NeuromuscularTiming of a FitResult (None without a timing fit)."""
+    """The NeuromuscularTiming of a FitResult (zero without a timing fit: the model fitted)."""
     from headneck_plant.neuromuscular import NeuromuscularTiming
-    return None if res.timing is None else NeuromuscularTiming(**res.timing)
+    return NeuromuscularTiming() if res.timing is None else NeuromuscularTiming(**res.timing)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -54,7 +54,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--validate', type=Path, nargs='*', default=(), help='held-out trial CSVs')
     p.add_argument('--config', type=Path, help='fit settings YAML (default config fit.yaml)')
     p.add_argument('--mpc-config', type=Path,
-                   help='MPC settings YAML: dt, horizon, substeps (default config mpc.yaml)')
+                   help='MPC settings YAML: dt, horizon, substeps (default config mpc.yaml '
+                   'without its timing)')
     p.add_argument('--out', type=Path, required=True, help='weights YAML to write')
     p.add_argument('--checkpoint', type=Path, help='JSON checkpoint (resumed if present)')
     p.add_argument('--workers', type=int, help='processes (overrides the config)')

@@ -14,9 +14,11 @@ reading whose phase convention is not established, ``phase_usable: no``); an uns
 loop costs a large constant plus its spectral radius, so the search leaves it. The box is the
 paper's weights +- ``span_decades``. Search: scipy's ``least_squares`` (trust region reflective,
 forward differences) from each start (the MPC settings' weights, the paper's and, with
-``global_search``, the best of a seeded differential evolution over the box). The default
-weights of config/mpc.yaml are such a fit (docs/science.md, "Default weights and the
-magnitude people show"); rerunning it from them returns them (test_fit_published.py).
+``global_search``, the best of a seeded differential evolution over the box). The weights
+fitted without timing, config/mpc_b8ec_untimed_fit.yaml, are such a fit (docs/science.md,
+"Default weights and the magnitude people show"); rerunning it from them returns them
+(test_fit_published.py). The default model's weights are fitted with its timing
+(:mod:`headneck_analysis.fit_timing`).
 """
 
 from dataclasses import dataclass, field
@@ -259,7 +261,8 @@ def run(readings: Sequence[PublishedFrf], out: Path, mpc_config: Optional[Path] 
         body: Optional[Path] = None, settings: PublishedFitSettings = PublishedFitSettings()
         ) -> Tuple[PublishedFitResult, List[str]]:
     """The ``fit --published`` command's work: fit over the MPC settings of ``mpc_config``
-    (default mpc.yaml; its weights are a start) and the body ``body`` (default the settings'),
+    (default mpc.yaml without its timing; its weights, fitted without timing, are a start) and
+    the body ``body`` (default the settings'),
     write the weights YAML ``out`` and ``<out>.fit.json``; returns the result and its summary
     lines."""
     import json

@@ -57,7 +57,7 @@ from headneck_analysis.fit_objective import (  # noqa: F401 (re-exported)
     _frf_costs_call, _map, DEFAULT_PARAMETERS, FAILED, FastObjective, FIXED_WEIGHT, FitConfigError,
     FitSettings, GA_OBJECTIVES, is_failure, load_fit_settings, scale_invariant, TIMING_BOUNDS,
     TIMING_PARAMETERS)
-from headneck_plant.neuromuscular import refuse_timing
+from headneck_plant.neuromuscular import NeuromuscularTiming, refuse_timing
 
 
 @dataclass
@@ -253,7 +253,8 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
     result.vaf_linear = linear_vafs(obj, theta, trials)
     result.mpc = {'horizon': horizon, 'dt': mpc.dt, 'substeps': mpc.substeps,
                   'torque_reference': mpc.torque_reference,
-                  'config': str(mpc_config) if mpc_config else 'mpc.yaml (installed)'}
+                  'config': (str(mpc_config) if mpc_config
+                             else 'mpc.yaml (installed), without its timing')}
     t0 = time.perf_counter()
     result.identifiability = identifiability(obj, theta)
     times['identifiability'] = time.perf_counter() - t0
@@ -261,7 +262,8 @@ def fit(trials: Sequence[Trial], settings: FitSettings = FitSettings(),
         t0 = time.perf_counter()
         runs = nonlinear_runs(weights, trials, settings.controller, settings.workers,
                               torque_reference=settings.torque_reference,
-                              mpc_config=mpc_config, timing=timing)
+                              mpc_config=mpc_config,
+                              timing=timing or NeuromuscularTiming())   # the fitted model's
         result.vaf_nonlinear = _vafs_of(trials, runs, settings.skip_periods)
         # the fast path checked at the final weights: its responses against the nonlinear
         # loop's on the same inputs (the fit reports how far its fast path can be trusted)

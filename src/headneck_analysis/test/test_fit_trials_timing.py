@@ -103,5 +103,7 @@ def test_timed_settings_are_refused_where_timing_would_be_ignored(tmp_path):
     with pytest.raises(UserInputError, match='linear controller has no'):
         make_controller('linear', Dynamics(load_body(default_body_path())), mpc_config=timed)
     # the linearized FRF of the report takes the timing into account
-    plain, with_timing = model_frf([8.0]), model_frf([8.0], mpc_config=timed)
+    from headneck_plant.neuromuscular import NeuromuscularTiming
+    plain = model_frf([8.0], mpc_config=timed, timing=NeuromuscularTiming())  # same weights
+    with_timing = model_frf([8.0], mpc_config=timed)
     assert abs(with_timing['pitch'][0] - plain['pitch'][0]) > 1e-3 * abs(plain['pitch'][0])

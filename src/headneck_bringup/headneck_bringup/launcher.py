@@ -51,8 +51,6 @@ from headneck_bringup.summary import EXIT_BAD_INPUT, EXIT_OK
 from headneck_bringup.trial import Trial
 from headneck_bringup.vehicle_source import SOURCES, vehicle_source
 
-"""Stack node keys that ``--mpc-config`` configures (config/stack.yaml)."""
-
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='launch_trial', description=__doc__.split('\n')[0])

@@ -110,15 +110,17 @@ def _params_file_value(spec: NodeSpec, name: str) -> Any:
 
 def share_mpc_timing(stack: Stack) -> None:
     """The plant's muscles are the MPC's: a plant without a ``timing_file`` of its own (in the
-    stack's parameters or its params file) gets the MPC's settings file (its ``config_file``,
-    default the installed mpc.yaml) as ``timing_file``, so that both model the neuromuscular
-    timing of one file. In place; nothing without both nodes."""
+    stack's parameters or its params file) gets the MPC's settings file (its ``config_file``
+    from the stack or its params file, default the installed mpc.yaml) as ``timing_file``, so
+    that both model the neuromuscular timing of one file. In place; nothing without both
+    nodes."""
     if MPC not in stack.nodes or PLANT not in stack.nodes:
         return
     plant = stack.nodes[PLANT]
     if plant.parameters.get('timing_file') or _params_file_value(plant, 'timing_file'):
         return
-    cfg = stack.nodes[MPC].parameters.get('config_file')
+    mpc = stack.nodes[MPC]
+    cfg = mpc.parameters.get('config_file') or _params_file_value(mpc, 'config_file')
     plant.parameters['timing_file'] = str(cfg or config_path('mpc.yaml', 'headneck_mpc'))
 
 

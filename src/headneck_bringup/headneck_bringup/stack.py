@@ -50,9 +50,11 @@ from headneck_bringup.proc_watch import WarmStartSettings
 
 MODES = ('realtime', 'lockstep')
 RECORDER = 'recorder'
+"""Key of the implicit recorder node in :attr:`Stack.nodes`."""
 MPC = 'mpc'
 PLANT = 'plant'
-"""Key of the implicit recorder node in :attr:`Stack.nodes`."""
+"""Stack node keys of the MPC and the plant (config/stack.yaml): ``--mpc-config`` configures
+both, and the plant's muscles follow the MPC's settings file."""
 LIVE = 'live'
 """Key of the live view node (launcher ``--live``; :attr:`Stack.live`)."""
 LIVE_MODULE = 'headneck_monitor.live_view'

@@ -51,7 +51,7 @@ def test_the_plant_takes_the_mpc_settings_file_as_its_timing(tmp_path):
     from headneck_common.resources import config_path
     st = load_stack(CONFIG / 'stack.yaml')
     plant = make_plan(st, duration=1.0, bag_dir=tmp_path / 'a').commands['plant']
-    assert f'timing_file:={config_path("mpc.yaml", "headneck_mpc")}' in plant
+    assert 'timing_file:=' + str(config_path('mpc.yaml', 'headneck_mpc')) in plant
     st = load_stack(CONFIG / 'stack.yaml')
     st.nodes['mpc'].parameters['config_file'] = '/x/mine.yaml'
     plant = make_plan(st, duration=1.0, bag_dir=tmp_path / 'b').commands['plant']

@@ -22,8 +22,9 @@ The rule (docs/science.md, "Bodies: a controller that scales with the body"):
    by s_j^2; the torque bounds scale by s_j. For a geometrically scaled body (masses km,
    lengths kl) s_j = km kl (the m g l of every joint) and c^2 = kl.
 2. **Horizon correction.** The horizon is fixed in seconds (N dt), not in units of 1/omega_0,
-   and the default weights' slowest mode depends on it steeply (measured: one step of the 25
-   moves that mode's omega_n / omega_0 by 11-21 % on the p05 and p95 bodies). Two common
+   and the slowest mode of the weights fitted without timing depends on it steeply (measured:
+   one step of the 25 moves that mode's omega_n / omega_0 by 11-21 % on the p05 and p95
+   bodies). Two common
    factors, alpha on every torque weight and beta on every rate weight (stage and terminal),
    are solved for so that the
    slowest closed-loop pole of the pitch joints of the body's own prediction model, divided by

@@ -25,7 +25,9 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
     ParameterSpec(
         'mode', 'rti',
         'rti (real-time iteration, the real-time controller) or converged (SQP to '
-        'tolerance each tick; validation only, not real time)',
+        'tolerance each tick; validation only, not real time; it has no neuromuscular '
+        'timing: give a config_file without a timing: section, e.g. '
+        'mpc_b8ec_untimed_fit.yaml, and the plant the same file as timing_file)',
         'string'),
     ParameterSpec(
         'perturbation_max_age', 0.05,
