@@ -42,7 +42,7 @@ def weight_fields(weights: MpcWeights) -> Dict[str, List[float]]:
 def default_settings(mpc_config: Optional[Path] = None, timed: bool = True) -> Any:
     """MpcSettings from ``mpc_config`` or the installed/dev config mpc.yaml. ``timed`` False
     (only without ``mpc_config``): mpc.yaml without its neuromuscular timing and with the
-    weights fitted for that model (``headneck_mpc.settings.UNTIMED_WEIGHTS``), the default of
+    weights fitted for that model (``headneck_mpc.settings.without_timing``), the default of
     every delay-free controller.
 
     Raises:
@@ -50,7 +50,7 @@ def default_settings(mpc_config: Optional[Path] = None, timed: bool = True) -> A
     """
     from headneck_common.resources import config_path
     from headneck_mpc.ocp import load_mpc_settings
-    from headneck_mpc.settings import UNTIMED_WEIGHTS
+    from headneck_mpc.settings import without_timing
     if mpc_config is not None:
         return load_mpc_settings(mpc_config)
     try:
@@ -58,8 +58,7 @@ def default_settings(mpc_config: Optional[Path] = None, timed: bool = True) -> A
     except FileNotFoundError as exc:
         raise FileNotFoundError(f'MPC settings mpc.yaml (package headneck_mpc): {exc}') from exc
     settings = load_mpc_settings(path)
-    return settings if timed else replace(settings, timing=NeuromuscularTiming(),
-                                          **UNTIMED_WEIGHTS)
+    return settings if timed else without_timing(settings)
 
 
 def linear_spec(settings: Any, weights: Optional[MpcWeights] = None) -> LinearMpcSpec:

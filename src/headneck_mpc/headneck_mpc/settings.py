@@ -296,11 +296,16 @@ def paper_settings(**changes: Any) -> MpcSettings:
                                      'wn_qd': qd, 'timing': NeuromuscularTiming(), **changes})
 
 
+def without_timing(settings: MpcSettings) -> MpcSettings:
+    """``settings`` as the model without neuromuscular timing: zero timing and the weights
+    fitted for that model (:data:`UNTIMED_WEIGHTS`)."""
+    return replace(settings, timing=NeuromuscularTiming(), **UNTIMED_WEIGHTS)
+
+
 def untimed_settings(**changes: Any) -> MpcSettings:
-    """The default settings without neuromuscular timing, with the weights fitted for that model
-    (:data:`UNTIMED_WEIGHTS`), plus ``changes``."""
-    return replace(MpcSettings(), **{**UNTIMED_WEIGHTS, 'timing': NeuromuscularTiming(),
-                                     **changes})
+    """The default settings without neuromuscular timing (:func:`without_timing`), plus
+    ``changes``."""
+    return replace(without_timing(MpcSettings()), **changes)
 
 
 def _parse_number(v: Any, where: str) -> float:
